@@ -41,6 +41,7 @@ def skew(a: np.ndarray) -> np.ndarray:
 
 
 _I3 = np.eye(3)
+_I9 = np.eye(3).reshape(9)
 _I3_COLUMNS = np.eye(3)[:, :, None]     # the palm translations' Jacobian columns
 
 
@@ -101,9 +102,11 @@ class _Plan:
         self.levels = [np.flatnonzero(depth == d) for d in range(1, depth.max() + 1)]
         # single-pose fast path (one frame's iterations): per-level constants, skew matrices
         self.level_parent = [self.parent[lv] for lv in self.levels]
-        self.level_rest_local = [self.rest_local[lv] for lv in self.levels]
-        self.joint_skew = skew(model.joint_axis)                      # (K,3,3)
-        self.joint_skew2 = self.joint_skew @ self.joint_skew          # (K,3,3)
+        self.rest_local_pair = np.repeat(self.rest_local[:, None], 2, axis=1)   # (B,2,4,4)
+        self.rest_local_rot = self.rest_local[:, :3, :3].copy()
+        joint_skew = skew(model.joint_axis)                            # (K,3,3)
+        self.joint_skew = joint_skew.reshape(-1, 9)                    # flat, for Rodrigues
+        self.joint_skew2 = (joint_skew @ joint_skew).reshape(-1, 9)
         self.rest0 = self.rest[0]
         self.desc = model.descendants()                          # (B,B)
         self.joint_desc = self.desc[model.joint_bone].astype(float)   # (K,B)
@@ -112,6 +115,16 @@ class _Plan:
         self.coupling[np.arange(k), model.joint_param] = model.joint_factor
         self.coupling_t = np.ascontiguousarray(self.coupling[:, 6:].T)   # (20,K) -> params 6..25
         self.dense_weights = model.dense_weights()               # (V,B)
+        # joint k's world axis is slot (b, j) of the per-bone slot axes: flat index b·3 + j
+        flat = np.full(k + 1, -1)
+        flat[self.slots.reshape(-1)] = np.arange(b * 3)
+        self.joint_slot = flat[:k]
+        # finger parameter p moves bone b by Σ_k C_pk D_kb (a_k × ·): C = coupling, D = bone b
+        # below joint k. Only (p, b) pairs on one finger are non-zero: kept as a list
+        cd = self.coupling_t[:, None, :] * self.joint_desc.T[None, :, :]        # (20,B,K)
+        self.pair_param, self.pair_bone = np.nonzero(np.any(cd != 0, axis=-1))
+        self.pair_cd = np.ascontiguousarray(cd[self.pair_param, self.pair_bone])  # (Q,K)
+        self.pair_row = self.pair_param + 4           # row block in jacobian_rows' layout
         self.kp_local = np.einsum("kij,kj->ki", self.rest_inv[model.keypoint_bone, :3, :3],
                                   model.keypoint_rest) + self.rest_inv[model.keypoint_bone, :3, 3]
 
@@ -183,16 +196,15 @@ def pose_bones(model: HandModel, params: np.ndarray, *, _frames=None, _slots=Non
 
 def _forward_single(model: HandModel, p: np.ndarray):
     """One pose (26,): posed bones g (B,4,4), the frames before each bone's joints (B,4,4)
-    and the slot rotations + prefixes. Same maths as pose_bones, fewer NumPy calls."""
+    and the slot rotations' prefixes (B,3,3,3). Same maths as pose_bones in fewer NumPy
+    calls (the inner loop's cost is their count, not their arithmetic)."""
     pl = plan(model)
     ang = p[model.joint_param] * model.joint_factor
-    rots = np.empty((len(ang) + 1, 3, 3))
-    rots[-1] = _I3
-    rots[:-1] = (_I3 + np.sin(ang)[:, None, None] * pl.joint_skew
-                 + (1.0 - np.cos(ang))[:, None, None] * pl.joint_skew2)
-    slot = rots[pl.slots]                                           # (B,3,3,3)
+    rots = np.empty((len(ang) + 1, 9))                              # Rodrigues, row-major
+    rots[-1] = _I9
+    rots[:-1] = _I9 + np.sin(ang)[:, None] * pl.joint_skew + (1.0 - np.cos(ang))[:, None] * pl.joint_skew2
+    slot = rots.reshape(-1, 3, 3)[pl.slots]                         # (B,3,3,3)
     pre1 = slot[:, 0] @ slot[:, 1]
-    local = pre1 @ slot[:, 2]
     cz, sz = math.cos(p[3]), math.sin(p[3])         # palm_rotation for one pose, in floats
     cx, sx = math.cos(p[4]), math.sin(p[4])
     cy, sy = math.cos(p[5]), math.sin(p[5])
@@ -202,19 +214,18 @@ def _forward_single(model: HandModel, p: np.ndarray):
     root = np.eye(4)
     root[:3, :3] = rot
     root[:3, 3] = p[:3] - rot @ model.wrist
-    g = np.empty((model.n_bones, 4, 4))
-    frames = np.empty((model.n_bones, 4, 4))
-    g[0] = frames[0] = root @ pl.rest0
-    for bones, parents, rest_local in zip(pl.levels, pl.level_parent, pl.level_rest_local):
-        m = g[parents] @ rest_local
-        frames[bones] = m
-        m[:, :3, :3] = m[:, :3, :3] @ local[bones]
-        g[bones] = m
+    # per bone: [frame before the joints, posed bone] relative to the parent's posed bone
+    step = pl.rest_local_pair.copy()                                # (B,2,4,4)
+    step[:, 1, :3, :3] = pl.rest_local_rot @ (pre1 @ slot[:, 2])
+    posed = np.empty((model.n_bones, 2, 4, 4))                      # [:, 0] frames, [:, 1] g
+    posed[0] = root @ pl.rest0
+    for bones, parents in zip(pl.levels, pl.level_parent):
+        posed[bones] = posed[parents, 1][:, None] @ step[bones]
     prefix = np.empty_like(slot)
     prefix[:, 0] = _I3
     prefix[:, 1] = slot[:, 0]
     prefix[:, 2] = pre1
-    return g, frames, prefix
+    return posed[:, 1], posed[:, 0], prefix
 
 
 def skinning_matrices(model: HandModel, params: np.ndarray) -> np.ndarray:
@@ -251,38 +262,66 @@ def skin_points_with_jacobian(model: HandModel, params: np.ndarray, points_rest:
     return x_t.T, jac_t.transpose(2, 1, 0)
 
 
+def pack_points(points_rest: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """(4B,N) points with their skin weights folded in: row 4b + j is w_nb · (x_n, 1)_j for
+    `points_rest (N,3)` m and `weights (N,B)`. Skinning (eq. 1) and its Jacobian are then
+    one matrix product each (`skin_packed_jacobian_t`); a fixed point set packs once."""
+    ph = np.concatenate([points_rest, np.ones((len(points_rest), 1))], axis=1)     # (N,4)
+    return (weights.T[:, None, :] * ph.T[None, :, :]).reshape(-1, len(points_rest))
+
+
+# skew(a) flattened = a @ _SKEW: (3,) -> (9,) row-major [a]×
+_SKEW = np.zeros((3, 9))
+for _i, _j, _k, _s in ((0, 1, 2, -1), (0, 2, 1, 1), (1, 0, 2, 1), (1, 2, 0, -1), (2, 0, 1, -1), (2, 1, 0, 1)):
+    _SKEW[_k, 3 * _i + _j] = _s
+
+
 def skin_points_jacobian_t(model: HandModel, params: np.ndarray, points_rest: np.ndarray,
                            weights: np.ndarray):
-    """Skinned points, transposed (3,N) m, and the transposed Jacobian (26,3,N).
+    """Skinned points, transposed (3,N) m, and the transposed Jacobian (26,3,N)."""
+    return skin_packed_jacobian_t(model, params, pack_points(points_rest, weights))
+
+
+def skin_packed_jacobian_t(model: HandModel, params: np.ndarray, packed: np.ndarray):
+    """Skinned points, transposed (3,N) m, and the transposed Jacobian (26,3,N) of the
+    `packed (4B,N)` points (`pack_points`).
 
     For elemental joint k with world axis a_k through o_k, a point's derivative is
-    a_k × Σ_b w_b [b below k] (A_b x − o_k); palm rotations act on every bone; the palm
-    translations are identity columns; DIP's column is added to PIP's with factor 2/3.
-    Laid out (…,3,N) so that every step is one matrix product over all points."""
+    a_k × Σ_b w_b [b below k] (A_b x − o_k); palm rotations act on every bone (axes through
+    the wrist t); the palm translations are identity columns (Σ_b w_b = 1); DIP's column is
+    added to PIP's with factor 2/3. All but the translations are linear in the packed
+    w_nb (x_n, 1), so x and the Jacobian are one (72,4B) matrix, built from the pose
+    alone, times `packed`: few NumPy calls per iteration, whatever the point count."""
     params = np.asarray(params, float)
-    pl = plan(model)
-    n = len(points_rest)
-    g, frames, prefix = _forward_single(model, params)
-    a = np.matmul(g[:, :3, :], pl.rest_inv)                        # (B,3,4) skinning matrices
-    wx = (np.matmul(a[:, :, :3], points_rest.T) + a[:, :, 3:]) * weights.T[:, None, :]   # (B,3,N)
-    x = wx.sum(0)                                                   # (3,N) eq. 1
-
-    # world axes and centres of the elemental joints: slot j of bone b turns about
-    # frame_b · prefix_j · axis, through the bone's head
-    slot_axes = (frames[:, None, :3, :3] @ prefix @ pl.slot_axis[..., None])[..., 0]   # (B,3,3)
-    axes = np.empty((len(model.joint_bone) + 1, 3))
-    axes[pl.slots] = slot_axes
-    k = len(model.joint_bone)
-    yk = (pl.joint_desc @ wx.reshape(len(wx), 3 * n)).reshape(k, 3, n)   # Σ_b w_b [b below k] A_b x
-    wk = pl.joint_desc @ weights.T                                  # (K,N) weight below joint k
-    rel = yk - frames[model.joint_bone, :3, 3][:, :, None] * wk[:, None, :]   # (K,3,N)
-    jac_joint = skew(axes[:-1]) @ rel                               # (K,3,N) a_k × rel
-
+    out = jacobian_rows(model, params) @ packed                      # (72,N)
+    n = packed.shape[1]
     jac = np.empty((dofs.N_PARAMS, 3, n))
     jac[:3] = _I3_COLUMNS
-    jac[3:6] = skew(palm_axes(params[3:6])) @ (x - params[:3, None])     # (3,3,N)
-    jac[6:] = (pl.coupling_t @ jac_joint.reshape(k, 3 * n)).reshape(20, 3, n)
-    return x, jac
+    jac[3:] = out[3:].reshape(dofs.N_PARAMS - 3, 3, n)
+    return out[:3], jac
+
+
+def jacobian_rows(model: HandModel, params: np.ndarray) -> np.ndarray:
+    """(72,4B) rows for packed points: 0..2 skin them (eq. 1), then 3 rows per parameter
+    from the palm rotations on (see `skin_packed_jacobian_t`)."""
+    pl = plan(model)
+    b = model.n_bones
+    g, frames, prefix = _forward_single(model, params)
+    a = np.matmul(g[:, :3, :], pl.rest_inv)                        # (B,3,4) skinning matrices
+    # world axes of the elemental joints: slot j of bone b turns about frame_b · prefix_j · axis
+    slot_axes = frames[:, None, :3, :3] @ prefix @ pl.slot_axis[..., None]   # (B,3,3,1)
+    skew_k = (slot_axes.reshape(-1, 3)[pl.joint_slot] @ _SKEW).reshape(-1, 3, 3)   # [a_k]×
+    # Σ_k C_pk D_kb [a_k]× (A_b − o_k e4ᵀ) for the (param, bone) pairs q of one finger
+    f_q = (pl.pair_cd @ skew_k.reshape(-1, 9)).reshape(-1, 3, 3) @ a[pl.pair_bone]   # (Q,3,4)
+    f_q[:, :, 3] -= pl.pair_cd @ (skew_k @ frames[model.joint_bone, :3, 3:])[:, :, 0]
+    out = np.zeros((dofs.N_PARAMS - 2, 3, b, 4))
+    out[0] = a.transpose(1, 0, 2)
+    # palm rotations: [ω_r]× (A_b x − t) on every bone
+    a_t = a.copy()
+    a_t[:, :, 3] -= params[:3]
+    out[1:4] = ((palm_axes(params[3:6]) @ _SKEW).reshape(3, 1, 3, 3) @ a_t).transpose(0, 2, 1, 3)
+    out[pl.pair_row, :, pl.pair_bone, :] = f_q
+    return out.reshape(3 * (dofs.N_PARAMS - 2), 4 * b)
 
 
 def keypoints_with_jacobian(model: HandModel, params: np.ndarray):

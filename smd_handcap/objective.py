@@ -50,42 +50,72 @@ def _prior_rows():
 
 
 _PRIOR_ROWS = _prior_rows()
+_XY_ONLY = np.array([[1.0], [1.0], [0.0]])      # H_E of a background point: x and y only
 _FINGER_BONES = [[dofs.BONE_INDEX[f"{f}{k}"] for k in (1, 2, 3)] for f in dofs.FINGERS]
 
 
 def residuals(obs: Observation, x: np.ndarray, edge_px: float = 0.0):
     """Residuals r (...,N,3) m, a flag (...,N) 'matched depth' and the observed unit normals
-    (...,N,3) for points `x (...,N,3)` m in camera space."""
+    (...,N,3) for points `x (...,N,3)` m in camera space (see `residuals_t`)."""
+    r, matched, n = residuals_t(obs, np.swapaxes(x, -1, -2), edge_px)
+    return np.swapaxes(r, -1, -2), matched, np.swapaxes(n, -1, -2)
+
+
+def residuals_t(obs: Observation, x: np.ndarray, edge_px: float = 0.0):
+    """`residuals` for points laid out component-major, `x (...,3,N)` m: returns r (...,3,N),
+    matched (...,N), n (...,3,N). The inner loop's form: it runs on ~65 points, where a
+    NumPy call costs more than its arithmetic, so every step is one plain ufunc or `take`
+    on contiguous rows (np.clip, np.sum, np.stack cost several times more)."""
     intr = obs.intr
-    h, w = obs.shape
-    z = np.maximum(x[..., 2], 1e-3)
-    u = (intr.fx / z) * x[..., 0] + (intr.cx - obs.x0)      # ROI pixel coordinates
-    v = (intr.fy / z) * x[..., 1] + (intr.cy - obs.y0)
-    uc = np.clip(u, 0, w - 1.001)
-    vc = np.clip(v, 0, h - 1.001)
-    u0 = uc.astype(np.int64)                                   # floor: uc >= 0
+    h, w = obs.valid.shape
+    xs, ys = x[..., 0, :], x[..., 1, :]
+    z = np.maximum(x[..., 2, :], 1e-3)
+    iz = 1.0 / z
+    u = xs * iz
+    u *= intr.fx
+    u += obs.pixel_offset[0]                                    # ROI pixel coordinates
+    v = ys * iz
+    v *= intr.fy
+    v += obs.pixel_offset[1]
+    matched = (u > -0.5) & (u < w - 0.5) & (v > -0.5) & (v < h - 0.5)
+    uc = np.minimum(np.maximum(u, 0.0), w - 1.001)
+    vc = np.minimum(np.maximum(v, 0.0), h - 1.001)
+    u0 = uc.astype(np.int64)                                    # floor: uc >= 0
     v0 = vc.astype(np.int64)
-    nearest = np.rint(vc).astype(np.int64) * w + np.rint(uc).astype(np.int64)
-    inside = (u > -0.5) & (u < w - 0.5) & (v > -0.5) & (v < h - 0.5)
-    matched = inside & obs.valid_flat[nearest]
-    # bilinear read of the (extended) surface point + normal, one gather of 4 neighbours
-    i00 = v0 * w + u0
-    q = obs.surface_flat[np.stack([i00, i00 + 1, i00 + w, i00 + w + 1])]   # (4,...,N,6)
-    fu = (uc - u0)[..., None]
-    fv = (vc - v0)[..., None]
-    top = q[0] + fu * (q[1] - q[0])
-    sn = top + fv * (q[2] + fu * (q[3] - q[2]) - top)                      # (...,N,6)
-    n = sn[..., 3:]
-    n = n / np.sqrt(np.maximum(np.sum(n * n, -1, keepdims=True), 1e-24))
-    r_plane = n * np.sum(n * (x - sn[..., :3]), -1, keepdims=True)
+    nearest = np.rint(vc).astype(np.int64)
+    nearest *= w
+    nearest += np.rint(uc).astype(np.int64)
+    matched &= obs.valid_flat.take(nearest)
+    # bilinear read of the (extended) surface point + normal: one take of 4 neighbours
+    i00 = v0 * w
+    i00 += u0
+    q = obs.surface_t.take(i00[..., None, :] + obs.quad, axis=-1)         # (6,...,4,N)
+    fu = uc - u0
+    fv = vc - v0
+    top = q[:, ..., 1, :] - q[:, ..., 0, :]
+    top *= fu
+    top += q[:, ..., 0, :]
+    bottom = q[:, ..., 3, :] - q[:, ..., 2, :]
+    bottom *= fu
+    bottom += q[:, ..., 2, :]
+    bottom -= top
+    bottom *= fv
+    top += bottom
+    sn = top if top.ndim == 2 else np.moveaxis(top, 0, -2)               # (...,6,N)
+    n = sn[..., 3:, :]
+    n = n / np.sqrt(np.maximum(np.add.reduce(n * n, -2, keepdims=True), 1e-24))
+    r_plane = n * np.add.reduce(n * (x - sn[..., :3, :]), -2, keepdims=True)
     # background: the nearest pixel with depth, at the point's own depth (no depth match)
-    r_bg = np.zeros_like(x)
-    r_bg[..., :2] = x[..., :2] - obs.nearest_ray[nearest] * z[..., None]
+    ray = obs.nearest_ray_t.take(nearest, axis=-1)                       # (2,...,N)
+    lat = x[..., :2, :] - (ray * z if ray.ndim == 2 else np.moveaxis(ray * z, 0, -2))
     if edge_px:
-        lateral = np.sqrt(r_bg[..., 0] ** 2 + r_bg[..., 1] ** 2)
-        tol = edge_px * z / intr.fx
-        r_bg *= (np.maximum(lateral - tol, 0.0) / np.maximum(lateral, 1e-12))[..., None]
-    r = np.where(matched[..., None], r_plane, r_bg)
+        lateral = np.sqrt(np.add.reduce(lat * lat, -2))
+        keep = np.maximum(lateral - (edge_px / intr.fx) * z, 0.0)
+        keep /= np.maximum(lateral, 1e-12)
+        lat *= keep[..., None, :]
+    r = r_plane
+    r[..., :2, :] = np.where(matched[..., None, :], r_plane[..., :2, :], lat)
+    r[..., 2, :] *= matched
     return r, matched, n
 
 
@@ -113,10 +143,10 @@ class DepthProblem:
         self.active = None                             # (n,) bool: parameters being solved
         self.prior = prior
         self.hidden_gain = hidden_gain
-        self.prior_weight = np.full(len(_PRIOR_ROWS), prior)   # (R,) per prior row
-        self._finger_masks = [np.isin(pool.part, bones) for bones in _FINGER_BONES]
-        self.corr_idx = np.zeros(0, dtype=np.int64)    # (M,) pool points paired with data
-        self.corr_target = np.zeros((0, 3))            # (M,3) hand pixels' 3-D points, m
+        self._set_prior_weight(np.full(len(_PRIOR_ROWS), prior))
+        masks = np.array([np.isin(pool.part, bones) for bones in _FINGER_BONES], float)
+        self._finger_share = masks / masks.sum(1, keepdims=True)        # (5,P)
+        self._set_pairs(np.zeros(0, dtype=np.int64), np.zeros((0, 3)))   # none until visibility
         ys, xs = np.nonzero(obs.valid)
         self._data_pixels = (ys, xs)
 
@@ -130,43 +160,46 @@ class DepthProblem:
         return dofs.constrain(p)
 
     def evaluate(self, p: np.ndarray, v: np.ndarray | None = None):
+        # component-major throughout (points as columns, `jac (26,3,N)`): every product
+        # below is one BLAS call and no step transposes
         self.last_p = p
         if self.idx is None:
             self.resample(0)
-        pose, s = p, self.scale
         n_model = len(self.idx)
-        idx = np.concatenate([self.idx, self.corr_idx])
-        x_t, jac = kinematics.skin_points_jacobian_t(
-            self.model, pose, self.pool.rest[idx], self.pool.weights[idx])   # (3,N), (26,3,N)
+        packed = self.pool.packed.take(self.idx, axis=0)
+        if len(self.corr_idx):
+            packed = np.concatenate([packed, self._corr_packed])
+        x, jac = kinematics.skin_packed_jacobian_t(self.model, p, packed.T)  # (3,N), (26,3,N)
+        s = self.scale
         if s != 1.0:
             # scaling the hand about the wrist (at t) scales the posed offsets from t
-            t = pose[:3, None]
-            x_t = t + s * (x_t - t)
+            t = p[:3, None]
+            x = t + s * (x - t)
             jac[3:] *= s
-        x = x_t.T                                                   # (N,3)
-        r_model, matched, n = residuals(self.obs, x[:n_model], self.edge_px)
-        r = np.concatenate([r_model, x[n_model:] - self.corr_target])
-        wgt = self._robust_weights(r)                   # IRLS weights (N+M,), 1 = least squares
-        wgt[n_model:] *= self.data_weight
-        wr = r * wgt[:, None]
+        r_model, matched, n = residuals_t(self.obs, x[:, :n_model], self.edge_px)
+        r = np.concatenate([r_model, x[:, n_model:] - self._corr_target_t], axis=1)   # (3,N+M)
+        wgt = self._robust_weights_t(r)                 # IRLS weights (N+M,), 1 = least squares
+        if self.data_weight != 1.0:
+            wgt[n_model:] *= self.data_weight
+        wr = r * wgt
         value = 0.5 * float(np.vdot(wr, r))
         jflat = jac.reshape(len(jac), -1)                           # (P, 3·(N+M)), (i, n) order
-        g = jflat @ wr.T.reshape(-1)
+        g = jflat @ wr.reshape(-1)
         hv = None
         if v is not None:
-            jv = (v @ jflat).reshape(3, -1).T                       # (N+M,3)
-            jm = jv[:n_model]
-            hjv = np.concatenate([
-                np.where(matched[:, None], n * np.sum(n * jm, -1, keepdims=True),
-                         jm * np.array([1.0, 1.0, 0.0])),
-                jv[n_model:]])                                   # data term: H_E = I
-            hv = jflat @ (hjv * wgt[:, None]).T.reshape(-1)
+            jv = (v @ jflat).reshape(3, -1)                         # (3,N+M)
+            jm = jv[:, :n_model]
+            hjv = np.empty_like(jv)                                 # H_E J v per point
+            hjv[:, :n_model] = np.where(matched, n * np.add.reduce(n * jm, 0), jm * _XY_ONLY)
+            hjv[:, n_model:] = jv[:, n_model:]                      # data term: H_E = I
+            hjv *= wgt
+            hv = jflat @ hjv.reshape(-1)
         if self.prior:
-            rp = _PRIOR_ROWS @ pose                           # (R,) rad
-            value += 0.5 * float(np.sum(self.prior_weight * rp * rp))
-            g += _PRIOR_ROWS.T @ (self.prior_weight * rp)
+            qp = self._prior_q @ p
+            value += 0.5 * float(qp @ p)
+            g += qp
             if hv is not None:
-                hv += _PRIOR_ROWS.T @ (self.prior_weight * (_PRIOR_ROWS @ v))
+                hv += self._prior_q @ v
         if self.active is not None:        # frozen parameters: no gradient, no curvature
             g = np.where(self.active, g, 0.0)
             if hv is not None:
@@ -194,6 +227,23 @@ class DepthProblem:
         return out
 
     # -- helpers ---------------------------------------------------------------------------
+    def _set_prior_weight(self, weight: np.ndarray) -> None:
+        """(R,) weights of the prior rows; the prior is ½ pᵀ Q p with Q = Rᵀ diag(w) R."""
+        self.prior_weight = weight
+        self._prior_q = _PRIOR_ROWS.T @ (weight[:, None] * _PRIOR_ROWS)          # (26,26)
+
+    def _set_pairs(self, idx: np.ndarray, target: np.ndarray) -> None:
+        """Data -> model pairs: pool indices (M,) and hand pixels' points (M,3) m."""
+        self.corr_idx, self.corr_target = idx, target
+        self._corr_packed = self.pool.packed.take(idx, axis=0)
+        self._corr_target_t = np.ascontiguousarray(target.T)
+
+    def _robust_weights_t(self, r):
+        """IRLS Huber weights (N,) for residuals `r (3,N)`: min(1, robust / |r|)."""
+        if self.robust is None:
+            return np.ones(r.shape[1])
+        return self.robust / np.maximum(np.sqrt(np.add.reduce(r * r, 0)), self.robust)
+
     def _robust_weights(self, r):
         if self.robust is None:
             return np.ones(r.shape[:-1])
@@ -201,16 +251,15 @@ class DepthProblem:
         return np.minimum(1.0, self.robust / np.maximum(norm, 1e-12))
 
     def update_visibility(self, p: np.ndarray) -> np.ndarray:
-        pts, nrm = posed_pool(self.model, p, self.pool)
-        pts = p[:3] + self.scale * (pts - p[:3])
+        pts, nrm = posed_pool(self.model, p, self.pool, self.scale)
         vis = visible_points(pts, nrm, self.obs.intr)
         self.sampler.set_visibility(vis)
         if self.data_points:
             self._pair_data(pts, vis)
         if self.prior:
-            seen = np.array([vis[m].mean() for m in self._finger_masks])
+            seen = self._finger_share @ vis                     # (5,) share of each finger seen
             hidden = seen < 0.15
-            self.prior_weight = self.prior * np.where(np.repeat(hidden, 2), self.hidden_gain, 1.0)
+            self._set_prior_weight(self.prior * np.where(np.repeat(hidden, 2), self.hidden_gain, 1.0))
         return vis
 
     def _pair_data(self, pts: np.ndarray, vis: np.ndarray) -> None:
@@ -220,14 +269,13 @@ class DepthProblem:
         ys, xs = self._data_pixels
         cand = np.flatnonzero(vis)
         if len(ys) == 0 or len(cand) == 0:
-            self.corr_idx, self.corr_target = np.zeros(0, dtype=np.int64), np.zeros((0, 3))
+            self._set_pairs(np.zeros(0, dtype=np.int64), np.zeros((0, 3)))
             return
         pick = self.rng.integers(0, len(ys), self.data_points)
         target = self.obs.surface[ys[pick], xs[pick], :3]                      # (M,3)
         c = pts[cand]
         d2 = np.sum(c * c, 1)[None, :] - 2.0 * target @ c.T         # + |target|², same per row
-        self.corr_idx = cand[np.argmin(d2, axis=1)]
-        self.corr_target = target
+        self._set_pairs(cand[np.argmin(d2, axis=1)], target)
 
     def gn_diagonal(self, p: np.ndarray) -> np.ndarray:
         """(26,) diagonal of the Gauss-Newton matrix Σ Jᵀ H_E J over one iteration's worth of
@@ -254,8 +302,7 @@ class DepthProblem:
 
     def fit_report(self, p: np.ndarray) -> "FitReport":
         """How well the pose explains the frame, both ways (model -> data, data -> model)."""
-        pts, nrm = posed_pool(self.model, p, self.pool)
-        pts = p[:3] + self.scale * (pts - p[:3])
+        pts, nrm = posed_pool(self.model, p, self.pool, self.scale)
         vis = visible_points(pts, nrm, self.obs.intr)
         if not vis.any():
             return FitReport(np.inf, 0.0, 0.0)

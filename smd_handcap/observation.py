@@ -24,10 +24,19 @@ class Observation:
     valid: np.ndarray          # (h,w) bool: hand pixel with depth
     surface: np.ndarray        # (h,w,6) camera-space surface point (m) and unit normal towards
                                # the camera, extended past the silhouette; one array, one read
-    # flat copies for the per-iteration reads (one gather instead of 2-D fancy indexing)
-    surface_flat: np.ndarray = None    # (h·w,6)
+    # flat, component-major copies for the per-iteration reads (objective.residuals_t):
+    # one `take` per read instead of 2-D fancy indexing
+    surface_t: np.ndarray = None       # (6,h·w) surface point and normal, per pixel
     valid_flat: np.ndarray = None      # (h·w,) bool
-    nearest_ray: np.ndarray = None     # (h·w,2) (x/z, y/z) of the nearest valid pixel's ray
+    nearest_ray_t: np.ndarray = None   # (2,h·w) (x/z, y/z) of the nearest valid pixel's ray
+
+    def __post_init__(self):
+        # constants of the per-iteration projection, made once per frame
+        h, w = self.valid.shape
+        i = self.intr
+        object.__setattr__(self, "width", w)
+        object.__setattr__(self, "pixel_offset", (i.cx - self.x0, i.cy - self.y0))
+        object.__setattr__(self, "quad", np.array([0, 1, w, w + 1])[:, None])   # bilinear
 
     @property
     def shape(self):
@@ -85,5 +94,6 @@ def make_observation(depth: np.ndarray, mask: np.ndarray, intr: Intrinsics,
     surface[..., 3:] /= np.linalg.norm(surface[..., 3:], axis=-1, keepdims=True)
     ray = np.stack([(nu + x0 - intr.cx) / intr.fx, (nv + y0 - intr.cy) / intr.fy], -1)
     return Observation(intr=intr, x0=int(x0), y0=int(y0), valid=valid, surface=surface,
-                       surface_flat=surface.reshape(-1, 6), valid_flat=valid.reshape(-1),
-                       nearest_ray=ray.reshape(-1, 2))
+                       surface_t=np.ascontiguousarray(surface.reshape(-1, 6).T),
+                       valid_flat=valid.reshape(-1),
+                       nearest_ray_t=np.ascontiguousarray(ray.reshape(-1, 2).T))

@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse
 
 from . import dofs, kinematics
 from .camera import Intrinsics
@@ -25,6 +26,10 @@ class SurfacePool:
     weights: np.ndarray       # (P,B) blended skin weights
     normals: np.ndarray       # (P,3) rest outward normals, rig space
     part: np.ndarray          # (P,) bone index of the part the point belongs to
+    packed: np.ndarray = None  # (P,4B) rest position and weights packed for the inner loop
+                               # (kinematics.pack_points, transposed: one row per point)
+    packed_both: object = None  # (2P,4B) sparse: `packed` over the same for the normals
+                                # (w = 0: rotation only); a point has 2-3 bones, not B
 
 
 def make_pool(model: HandModel, per_part: int = 120, seed: int = 0) -> SurfacePool:
@@ -53,35 +58,55 @@ def make_pool(model: HandModel, per_part: int = 120, seed: int = 0) -> SurfacePo
     verts = t[tri]                                             # (P,3)
     rest = np.einsum("pk,pki->pi", bary, v[verts])
     weights = np.einsum("pk,pkb->pb", bary, dense[verts])
-    return SurfacePool(rest=rest, weights=weights, normals=normal[tri], part=np.concatenate(parts))
+    return SurfacePool(rest=rest, weights=weights, normals=normal[tri], part=np.concatenate(parts),
+                       packed=_pack(rest, weights, 1.0),
+                       packed_both=scipy.sparse.csr_matrix(np.concatenate(
+                           [_pack(rest, weights, 1.0), _pack(normal[tri], weights, 0.0)])))
 
 
-def posed_pool(model: HandModel, params: np.ndarray, pool: SurfacePool):
-    """Pool points (P,3) and unit normals (P,3) in camera space at `params`."""
+def _pack(vectors, weights, w):
+    """(P,4B) rows w_pb · (vector, w): points (w = 1) or directions (w = 0), see pack_points."""
+    packed = kinematics.pack_points(vectors, weights)                  # (4B,P)
+    if w != 1.0:
+        packed[3::4] *= w
+    return np.ascontiguousarray(packed.T)
+
+
+def posed_pool(model: HandModel, params: np.ndarray, pool: SurfacePool, scale: float = 1.0):
+    """Pool points (P,3) m and outward normals (P,3) in camera space at `params`, for the
+    hand resized by `scale` about the wrist (eq. 1 on the packed pool: one sparse product
+    for both). The normals are blended, not unit: visibility reads only their direction."""
     a = kinematics.skinning_matrices(model, params)              # (B,3,4)
-    blend = (pool.weights @ a.reshape(len(a), 12)).reshape(-1, 3, 4)   # blended A per point
-    x, n = pool.rest, pool.normals
-    pts = blend[:, :, 0] * x[:, :1] + blend[:, :, 1] * x[:, 1:2] + blend[:, :, 2] * x[:, 2:] + blend[:, :, 3]
-    nrm = blend[:, :, 0] * n[:, :1] + blend[:, :, 1] * n[:, 1:2] + blend[:, :, 2] * n[:, 2:]
-    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
-    return pts, nrm
+    if scale != 1.0:            # t + s (A x − t) = (s A + (1 − s) t e4ᵀ) x, as Σ_b w_b = 1
+        a = a * scale
+        a[:, :, 3] += (1.0 - scale) * params[:3]
+    both = pool.packed_both @ a.transpose(0, 2, 1).reshape(-1, 3)  # (2P,3): rows 4b+j of A_bᵀ
+    return both[:len(pool.part)], both[len(pool.part):]
 
 
 def visible_points(points: np.ndarray, normals: np.ndarray, intr: Intrinsics,
                    cell: int = 4, tolerance: float = 0.012) -> np.ndarray:
     """(P,) bool: the point faces the camera and is within `tolerance` m of the nearest
     surface in its cell of a z-buffer `cell` pixels wide."""
-    z = points[:, 2]
+    x, y, z = points.T
     ok = z > 1e-3
-    u = np.floor((intr.fx * points[:, 0] / np.where(ok, z, 1) + intr.cx) / cell).astype(np.int64)
-    v = np.floor((intr.fy * points[:, 1] / np.where(ok, z, 1) + intr.cy) / cell).astype(np.int64)
+    iz = 1.0 / np.maximum(z, 1e-3)
     w, h = -(-intr.width // cell), -(-intr.height // cell)
-    ok &= (u >= 0) & (u < w) & (v >= 0) & (v < h)
-    cellid = np.where(ok, v * w + u, 0)
+    # cell coordinates; negative ones wrap to huge unsigned values: one test per axis
+    u = np.floor(x * iz * (intr.fx / cell) + intr.cx / cell).astype(np.int64)
+    v = np.floor(y * iz * (intr.fy / cell) + intr.cy / cell).astype(np.int64)
+    ok &= u.view(np.uint64) < w
+    ok &= v.view(np.uint64) < h
+    cellid = v * w + u
+    cellid *= ok
     zbuf = np.full(w * h, np.inf)
     np.minimum.at(zbuf, cellid[ok], z[ok])
-    facing = np.einsum("pi,pi->p", normals, points) < 0
-    return ok & facing & (z <= zbuf[cellid] + tolerance)
+    ok &= (normals * points) @ _ONES3 < 0                        # facing the camera
+    ok &= z <= zbuf.take(cellid) + tolerance
+    return ok
+
+
+_ONES3 = np.ones(3)
 
 
 class Sampler:
@@ -89,12 +114,13 @@ class Sampler:
 
     def __init__(self, pool: SurfacePool, n_bones: int, points_per_phalanx: int = 2,
                  palm_points: int = 15, stochastic: bool = True, seed: int = 0):
+        if np.any(np.diff(pool.part) < 0):
+            raise ValueError("the surface pool must be ordered by part (make_pool)")
         self.pool = pool
         self.quota = np.full(n_bones, points_per_phalanx)
         self.quota[dofs.BONE_INDEX["palm"]] = palm_points
         self.stochastic = stochastic
         self.rng = np.random.default_rng(seed)
-        self.by_part = [np.flatnonzero(pool.part == b) for b in range(n_bones)]
         self.visible = np.ones(len(pool.part), dtype=bool)
         self._fixed = None
 
@@ -107,21 +133,19 @@ class Sampler:
         parts with too few go to random visible points anywhere (Fig. 6)."""
         self.visible = visible
         self._fixed = None
-        pools, quotas, spare = [], [], 0
-        for part, idx in enumerate(self.by_part):
-            vis = idx[visible[idx]]
-            q = self.quota[part]
-            if len(vis) >= max(q, 3):
-                pools.append(vis), quotas.append(q)
-            else:
-                spare += q
+        # the pool is ordered by part, so the visible indices come grouped by part
+        seen = np.flatnonzero(visible)
+        counts = np.bincount(self.pool.part[seen], minlength=len(self.quota))
+        ok = counts >= np.maximum(self.quota, 3)
+        spare = int(self.quota[~ok].sum())
+        flat = seen[ok[self.pool.part[seen]]]
+        sizes, quotas = counts[ok], self.quota[ok]
         if spare:
-            anywhere = np.flatnonzero(visible)
-            pools.append(anywhere if len(anywhere) else np.arange(len(visible)))
-            quotas.append(spare)
-        # one flat table: slot j draws uniformly from pool segment [start_j, start_j + size_j)
-        sizes = np.array([len(p) for p in pools])
-        self._flat = np.concatenate(pools)
+            anywhere = seen if len(seen) else np.arange(len(visible))
+            flat = np.concatenate([flat, anywhere])
+            sizes, quotas = np.append(sizes, len(anywhere)), np.append(quotas, spare)
+        # one flat table: slot j draws uniformly from segment [start_j, start_j + size_j)
+        self._flat = flat
         self._slot_start = np.repeat(np.cumsum(sizes) - sizes, quotas)
         self._slot_size = np.repeat(sizes, quotas)
 

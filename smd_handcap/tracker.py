@@ -196,8 +196,7 @@ class Tracker:
                 and not self._calibration_paused)
 
     def _segment(self, depth, p):
-        pts, _ = posed_pool(self.model, p, self.pool)
-        pts = p[:3] + self.scale * (pts - p[:3])
+        pts, _ = posed_pool(self.model, p, self.pool, self.scale)
         kp = self.keypoints(p)
         wrist = kp[0]
         forward = kp[dofs.KEYPOINT_NAMES.index("middle_mcp")] - wrist
