@@ -65,7 +65,7 @@ IS_ANGLE = _is_angle
 
 def constrain(params: np.ndarray) -> np.ndarray:
     """Map `params (...,26)` into the feasible box (eq. 20). Returns a new array."""
-    return np.clip(params, LOWER, UPPER)
+    return np.minimum(np.maximum(params, LOWER), UPPER)     # np.clip, at a third of the cost
 
 
 def digit_params(digit: str) -> list[int]:

@@ -250,7 +250,9 @@ def skin(model: HandModel, params: np.ndarray) -> np.ndarray:
 
 def keypoints(model: HandModel, params: np.ndarray) -> np.ndarray:
     """(...,21,3) keypoints in camera space (MediaPipe order, dofs.KEYPOINT_NAMES)."""
-    g = pose_bones(model, params)[..., model.keypoint_bone, :, :]   # (...,21,4,4)
+    params = np.asarray(params, float)
+    g = _forward_single(model, params)[0] if params.ndim == 1 else pose_bones(model, params)
+    g = g[..., model.keypoint_bone, :, :]                           # (...,21,4,4)
     return np.einsum("...kij,kj->...ki", g[..., :3, :3], plan(model).kp_local) + g[..., :3, 3]
 
 

@@ -147,8 +147,7 @@ class DepthProblem:
         masks = np.array([np.isin(pool.part, bones) for bones in _FINGER_BONES], float)
         self._finger_share = masks / masks.sum(1, keepdims=True)        # (5,P)
         self._set_pairs(np.zeros(0, dtype=np.int64), np.zeros((0, 3)))   # none until visibility
-        ys, xs = np.nonzero(obs.valid)
-        self._data_pixels = (ys, xs)
+        self._data_pixels = np.flatnonzero(obs.valid_flat)      # hand pixels, flat indices
 
     # -- Problem interface -----------------------------------------------------------------
     def resample(self, iteration: int) -> None:
@@ -266,13 +265,13 @@ class DepthProblem:
         """Draw hand pixels and pair each with its nearest visible model point (ICP-style
         correspondences, refreshed at every visibility pass). Pairing hidden points too was
         measured and tracked worse."""
-        ys, xs = self._data_pixels
+        pixels = self._data_pixels
         cand = np.flatnonzero(vis)
-        if len(ys) == 0 or len(cand) == 0:
+        if len(pixels) == 0 or len(cand) == 0:
             self._set_pairs(np.zeros(0, dtype=np.int64), np.zeros((0, 3)))
             return
-        pick = self.rng.integers(0, len(ys), self.data_points)
-        target = self.obs.surface[ys[pick], xs[pick], :3]                      # (M,3)
+        pick = pixels[self.rng.integers(0, len(pixels), self.data_points)]
+        target = self.obs.surface_t[:3].take(pick, axis=1).T                  # (M,3)
         c = pts[cand]
         d2 = np.sum(c * c, 1)[None, :] - 2.0 * target @ c.T         # + |target|², same per row
         self._set_pairs(cand[np.argmin(d2, axis=1)], target)
@@ -309,10 +308,10 @@ class DepthProblem:
         r, matched, _ = residuals(self.obs, pts[vis], self.edge_px)
         rms = float(np.sqrt(np.mean(np.sum(r * r, -1))))
         # share of (a fixed sample of) hand pixels within 1 cm of the visible model surface
-        ys, xs = self._data_pixels
-        if len(ys):
-            step = max(1, len(ys) // 300)
-            data = self.obs.surface[ys[::step], xs[::step], :3]
+        pixels = self._data_pixels
+        if len(pixels):
+            step = max(1, len(pixels) // 300)
+            data = self.obs.surface_t[:3].take(pixels[::step], axis=1).T
             dist, _ = cKDTree(pts[vis]).query(data, distance_upper_bound=0.01)
             explained = float(np.mean(np.isfinite(dist)))
         else:

@@ -22,13 +22,17 @@ class Observation:
     x0: int                    # ROI origin in the full image, px
     y0: int
     valid: np.ndarray          # (h,w) bool: hand pixel with depth
-    surface: np.ndarray        # (h,w,6) camera-space surface point (m) and unit normal towards
-                               # the camera, extended past the silhouette; one array, one read
-    # flat, component-major copies for the per-iteration reads (objective.residuals_t):
+    # flat, component-major arrays for the per-iteration reads (objective.residuals_t):
     # one `take` per read instead of 2-D fancy indexing
-    surface_t: np.ndarray = None       # (6,h·w) surface point and normal, per pixel
-    valid_flat: np.ndarray = None      # (h·w,) bool
-    nearest_ray_t: np.ndarray = None   # (2,h·w) (x/z, y/z) of the nearest valid pixel's ray
+    surface_t: np.ndarray      # (6,h·w) camera-space surface point (m) and unit normal
+                               # towards the camera per pixel, extended past the silhouette
+    valid_flat: np.ndarray     # (h·w,) bool
+    nearest_ray_t: np.ndarray  # (2,h·w) (x/z, y/z) of the nearest valid pixel's ray
+
+    @property
+    def surface(self) -> np.ndarray:
+        """(h,w,6) view of `surface_t`: point and normal per pixel."""
+        return self.surface_t.reshape((6,) + self.valid.shape).transpose(1, 2, 0)
 
     def __post_init__(self):
         # constants of the per-iteration projection, made once per frame
@@ -73,9 +77,9 @@ def make_observation(depth: np.ndarray, mask: np.ndarray, intr: Intrinsics,
     # OpenCV labels the valid pixels 1..n in raster order
     _, label = cv2.distanceTransformWithLabels((~valid).astype(np.uint8), cv2.DIST_L2, 5,
                                                labelType=cv2.DIST_LABEL_PIXEL)
-    vy, vx = np.nonzero(valid)
-    nv, nu = vy[label - 1], vx[label - 1]
-    d_ext = d[nv, nu]
+    nearest = np.flatnonzero(valid)[label - 1]                   # (h,w) flat index
+    nv, nu = np.divmod(nearest, d.shape[1])
+    d_ext = d.reshape(-1)[nearest]
     # surface normals from depth gradients (eq. 4, exact for the pinhole camera):
     # n ∝ (fx Z_u, fy Z_v, −(Z + a fx Z_u + b fy Z_v)) with the ray (a, b, 1) of each pixel
     smooth = cv2.GaussianBlur(d_ext, (5, 5), 1.0)
@@ -84,16 +88,18 @@ def make_observation(depth: np.ndarray, mask: np.ndarray, intr: Intrinsics,
     a = ((np.arange(x0, x1, dtype=np.float32) - intr.cx) / intr.fx)[None, :]
     b = ((np.arange(y0, y1, dtype=np.float32) - intr.cy) / intr.fy)[:, None]
     gu, gv = intr.fx * z_u, intr.fy * z_v
-    surface = np.empty(d.shape + (6,))
-    surface[..., 0] = a * d_ext
-    surface[..., 1] = b * d_ext
-    surface[..., 2] = d_ext
-    surface[..., 3] = gu
-    surface[..., 4] = gv
-    surface[..., 5] = -(smooth + a * gu + b * gv)
-    surface[..., 3:] /= np.linalg.norm(surface[..., 3:], axis=-1, keepdims=True)
-    ray = np.stack([(nu + x0 - intr.cx) / intr.fx, (nv + y0 - intr.cy) / intr.fy], -1)
-    return Observation(intr=intr, x0=int(x0), y0=int(y0), valid=valid, surface=surface,
-                       surface_t=np.ascontiguousarray(surface.reshape(-1, 6).T),
-                       valid_flat=valid.reshape(-1),
-                       nearest_ray_t=np.ascontiguousarray(ray.reshape(-1, 2).T))
+    gz = -(smooth + a * gu + b * gv)
+    inv = 1.0 / np.sqrt(gu * gu + gv * gv + gz * gz)
+    surface = np.empty((6,) + d.shape)                  # component planes, see Observation
+    surface[0] = a * d_ext
+    surface[1] = b * d_ext
+    surface[2] = d_ext
+    surface[3] = gu * inv
+    surface[4] = gv * inv
+    surface[5] = gz * inv
+    ray = np.empty((2,) + d.shape)
+    ray[0] = (nu + (x0 - intr.cx)) / intr.fx
+    ray[1] = (nv + (y0 - intr.cy)) / intr.fy
+    return Observation(intr=intr, x0=int(x0), y0=int(y0), valid=valid,
+                       surface_t=surface.reshape(6, -1), valid_flat=valid.reshape(-1),
+                       nearest_ray_t=ray.reshape(2, -1))

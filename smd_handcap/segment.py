@@ -24,7 +24,7 @@ def components_touching(mask: np.ndarray, seeds_uv: np.ndarray, min_pixels: int 
     # components of the mask with 1-2 px sensor holes bridged, so a finger separated from
     # the palm by an edge hole stays part of the hand
     bridged = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8))
-    n, labels = cv2.connectedComponents(bridged, connectivity=8)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(bridged, connectivity=8)
     h, w = mask.shape
     u = np.clip(np.rint(seeds_uv[:, 0]).astype(int), 0, w - 1)
     v = np.clip(np.rint(seeds_uv[:, 1]).astype(int), 0, h - 1)
@@ -32,22 +32,20 @@ def components_touching(mask: np.ndarray, seeds_uv: np.ndarray, min_pixels: int 
     hit = hit[hit > 0]
     if len(hit) == 0:
         return np.zeros_like(mask, dtype=bool)
-    counts = np.bincount(labels.ravel(), minlength=n)
-    hit = hit[counts[hit] >= min_pixels]
-    return mask & np.isin(labels, hit)
+    keep = np.zeros(n, dtype=bool)                 # a lookup table: np.isin is 10x slower
+    keep[hit[stats[hit, cv2.CC_STAT_AREA] >= min_pixels]] = True
+    return mask & keep[labels]
 
 
 def wrist_cut(depth: np.ndarray, mask: np.ndarray, intr: Intrinsics, wrist: np.ndarray,
               forward: np.ndarray, margin: float = 0.015) -> np.ndarray:
     """Remove from `mask` the pixels whose 3-D point lies behind the wrist plane, i.e.
     (x − wrist) · forward < −margin, with `forward` the unit wrist -> fingers direction."""
-    ys, xs = np.nonzero(mask)
-    z = depth[ys, xs]
-    pts = np.stack([(xs - intr.cx) * z / intr.fx, (ys - intr.cy) * z / intr.fy, z], -1)
-    keep = (pts - wrist) @ forward >= -margin
-    out = np.zeros_like(mask)
-    out[ys[keep], xs[keep]] = True
-    return out
+    # a pixel's point is z · ((u − cx)/fx, (v − cy)/fy, 1): the test is linear in its depth
+    h, w = mask.shape
+    along = ((np.arange(w) - intr.cx) / intr.fx * forward[0])[None, :] \
+        + ((np.arange(h) - intr.cy) / intr.fy * forward[1])[:, None] + forward[2]   # (h,w)
+    return mask & (depth * along >= float(wrist @ forward) - margin)
 
 
 def segment_predicted(depth: np.ndarray, intr: Intrinsics, model_points: np.ndarray,

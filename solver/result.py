@@ -11,9 +11,13 @@ class Result:
     """Outcome of one `minimize` call.
 
     p:         (n,) final parameters, already mapped through `problem.constrain`.
-    value:     E at `p` (on the sample set current at the end of the run).
+    value:     E at `p` (on the sample set current at the end of the run). An optimiser may
+               hand over a zero-argument function instead of the number: it is called on
+               first read (SMD: the inner loop never needs E at its last p, a tracker
+               rarely does, and it costs one more evaluation).
     n_iter:    iterations done (SMD/GD/BFGS/Powell iterations, APF layers).
-    n_evals:   objective evaluations; one `evaluate` or one row of `values` counts as one.
+    n_evals:   objective evaluations; one `evaluate` or one row of `values` counts as one
+               (a deferred value is not counted).
     converged: True if the tolerance rule (see `StepMonitor`) fired, False if the run ended
                on `max_iter`, on the callback or on a numerical failure.
     history:   E per iteration, as already computed by the optimiser (no extra evaluations).
@@ -26,6 +30,13 @@ class Result:
     converged: bool
     history: list = field(default_factory=list)
     message: str = ""
+
+    def __getattribute__(self, name):
+        v = object.__getattribute__(self, name)
+        if name == "value" and callable(v):
+            v = float(v())
+            object.__setattr__(self, "value", v)
+        return v
 
 
 class StepMonitor:

@@ -20,6 +20,7 @@ stops changing instead of drifting.
 """
 from __future__ import annotations
 
+import math
 from typing import Callable, Optional
 
 import numpy as np
@@ -143,6 +144,7 @@ class SMD:
         history, n_evals, failures = [], 0, 0
         p_prev, converged, message, it = None, False, "max_iter reached", 0
 
+        mu = None                       # μ per parameter, fixed once the warm-up is over
         while it < max_iter:
             problem.resample(it)
             # (1) + (6): g_i and H v_i from one Jacobian at p_i.
@@ -150,7 +152,8 @@ class SMD:
             n_evals += 1
             if Hv is None:
                 Hv = np.zeros(n)
-            if not (np.isfinite(E) and np.all(np.isfinite(g)) and np.all(np.isfinite(Hv))):
+            # one finiteness test for all three (NaN and inf survive the dot products)
+            if not math.isfinite(E + float(g @ g) + float(Hv @ Hv)):
                 # The last step landed where the objective is undefined (e.g. the model left
                 # the depth map). Go back, halve the step sizes, forget v: a bad step must not
                 # propagate into a and v.
@@ -172,20 +175,25 @@ class SMD:
             # (2) step sizes: warm-up estimate from |g| (§5.1), afterwards eq. 14.
             if self.a is None or self.warming_up:
                 self._warmup(g, s)
+                mu = None
             else:
-                mu = self.mu / self.g_ref if (self.normalize_mu and self.g_ref is not None) else self.mu
-                self.a = self.a * np.maximum(0.5, 1.0 + mu * v * g)
-                self.a = np.clip(self.a, self.a_range[0] * self.a_ref, self.a_range[1] * self.a_ref)
+                if mu is None:
+                    mu = self.mu / self.g_ref if (self.normalize_mu and self.g_ref is not None) else self.mu
+                    a_lo, a_hi = self.a_range[0] * self.a_ref, self.a_range[1] * self.a_ref
+                    cap = self.max_step * s
+                a = self.a * np.maximum(0.5, 1.0 + mu * v * g)
+                self.a = np.minimum(np.maximum(a, a_lo), a_hi)
+            if mu is None:              # the warm-up changed a_ref
+                a_lo, a_hi = self.a_range[0] * self.a_ref, self.a_range[1] * self.a_ref
+                cap = self.max_step * s
             # Blow-up guard: no parameter may move more than max_step·param_scale in one
             # iteration. It is applied to a itself (a_k <= max_step·s_k/|g_k|), not to the
             # step: then eqs. 11-16 stay exact for the a actually used, and an oscillation
             # that hits the cap still shows up as v·g < 0 and shrinks a. (Clipping only
             # the step left a at its upper bound in a ±max_step limit cycle on the Fig. 7
-            # valley, with v growing by |1 − aH| per iteration.)
-            with np.errstate(divide="ignore", over="ignore"):
-                a_cap = np.where(g != 0, self.max_step * s / np.abs(g), np.inf)
-            self.a = np.minimum(np.maximum(self.a, self.a_range[0] * self.a_ref), a_cap)
-            a = self.a
+            # valley, with v growing by |1 − aH| per iteration.) g = 0 gives no cap.
+            a_cap = cap / np.maximum(np.abs(g), 1e-200)
+            self.a = a = np.minimum(np.maximum(self.a, a_lo), a_cap)
             # (3) eq. 11 (the cap above already bounds |a·g|).
             step = a * g
             # (4) eq. 20
@@ -203,7 +211,7 @@ class SMD:
                 break
 
         self.v = v
-        value = float(problem.values(p[None, :])[0])
-        n_evals += 1
+        # E at the final p costs one more evaluation: done only if somebody reads it
+        value = lambda: float(problem.values(p[None, :])[0])      # noqa: E731
         return Result(p=p, value=value, n_iter=it, n_evals=n_evals, converged=converged,
                       history=history, message=message)

@@ -105,7 +105,7 @@ def test_three_iterations_match_eqs_14_11_20_21_17_16_in_order(normalize_mu):
     assert len(P.calls) == 3
     for (_, v_given), v_exp in zip(P.calls, expected_v_given):
         assert np.allclose(v_given, v_exp, rtol=1e-12, atol=1e-14)
-    assert r.n_evals == 4 and r.n_iter == 3
+    assert r.n_evals == 3 and r.n_iter == 3            # E at the end is deferred (Result.value)
 
 
 # ---- the H v path ----------------------------------------------------------------------
