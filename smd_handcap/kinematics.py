@@ -107,7 +107,12 @@ class _Plan:
         joint_skew = skew(model.joint_axis)                            # (K,3,3)
         self.joint_skew = joint_skew.reshape(-1, 9)                    # flat, for Rodrigues
         self.joint_skew2 = (joint_skew @ joint_skew).reshape(-1, 9)
-        self.rest0 = self.rest[0]
+        # root_transform without the palm's own T(t)·R(r): canonical · T(−wrist), then the
+        # palm bone's rest matrix
+        fixed = np.eye(4)
+        fixed[:3, :3] = model.canonical
+        fixed[:3, 3] = -model.canonical @ model.wrist
+        self.palm_rest = fixed @ self.rest[0]
         self.desc = model.descendants()                          # (B,B)
         self.joint_desc = self.desc[model.joint_bone].astype(float)   # (K,B)
         k = len(model.joint_bone)
@@ -208,17 +213,15 @@ def _forward_single(model: HandModel, p: np.ndarray):
     cz, sz = math.cos(p[3]), math.sin(p[3])         # palm_rotation for one pose, in floats
     cx, sx = math.cos(p[4]), math.sin(p[4])
     cy, sy = math.cos(p[5]), math.sin(p[5])
-    rot = np.array([[cz * cy - sz * sx * sy, -sz * cx, cz * sy + sz * sx * cy],
-                    [sz * cy + cz * sx * sy, cz * cx, sz * sy - cz * sx * cy],
-                    [-cx * sy, sx, cx * cy]]) @ model.canonical
-    root = np.eye(4)
-    root[:3, :3] = rot
-    root[:3, 3] = p[:3] - rot @ model.wrist
+    palm = np.array([[cz * cy - sz * sx * sy, -sz * cx, cz * sy + sz * sx * cy, p[0]],
+                     [sz * cy + cz * sx * sy, cz * cx, sz * sy - cz * sx * cy, p[1]],
+                     [-cx * sy, sx, cx * cy, p[2]],
+                     [0.0, 0.0, 0.0, 1.0]])
     # per bone: [frame before the joints, posed bone] relative to the parent's posed bone
     step = pl.rest_local_pair.copy()                                # (B,2,4,4)
     step[:, 1, :3, :3] = pl.rest_local_rot @ (pre1 @ slot[:, 2])
     posed = np.empty((model.n_bones, 2, 4, 4))                      # [:, 0] frames, [:, 1] g
-    posed[0] = root @ pl.rest0
+    posed[0] = palm @ pl.palm_rest                  # = root_transform · rest of the palm
     for bones, parents in zip(pl.levels, pl.level_parent):
         posed[bones] = posed[parents, 1][:, None] @ step[bones]
     prefix = np.empty_like(slot)

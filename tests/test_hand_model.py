@@ -139,3 +139,16 @@ def test_validate_names_the_problem(model):
     bad = replace(model, skin_weights=model.skin_weights * 0.5)
     with pytest.raises(ModelError, match="sum to"):
         bad.validate()
+
+
+def test_single_pose_fast_path_matches_the_batched_kinematics():
+    """The tracker's one-pose path (_forward_single, jacobian_rows) and the batched one
+    (pose_bones, used for particles and baking) are separate code: they must agree."""
+    model = default_hand()
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        p = dofs.constrain(rng.normal(0, 0.5, dofs.N_PARAMS) + np.r_[0, 0, 0.5, np.zeros(23)])
+        g_single = K._forward_single(model, p)[0]
+        g_batch = K.pose_bones(model, p[None])[0]
+        np.testing.assert_allclose(g_single, g_batch, atol=1e-12)
+        np.testing.assert_allclose(K.keypoints(model, p), K.keypoints(model, p[None])[0], atol=1e-12)
