@@ -104,6 +104,23 @@ _CLOSED = {f"{f}_{j}": v for f in dofs.FINGERS for j, v in (("mcp_flex", 1.1), (
 _CLOSED.update(thumb_tm_flex=0.5, thumb_mcp_flex=0.5, thumb_ip_flex=0.6)
 
 
+def closed(p: np.ndarray) -> np.ndarray:
+    """params (26,) with the palm of `p` and every digit curled (a fist)."""
+    out = np.array(p, float)
+    for name, value in _CLOSED.items():
+        out[dofs.PARAM_INDEX[name]] = value
+    return out
+
+
+def recovery_hypotheses(p: np.ndarray) -> list[np.ndarray]:
+    """Starting params around a pose the track was lost from: as it was, its palm with the
+    digits curled, and with them open. A hand is lost mostly by its fingers (curling out of
+    sight, a fist closing) while the palm is still about right."""
+    open_ = np.array(p, float)
+    open_[6:] = 0.0
+    return [np.array(p, float), closed(p), dofs.constrain(open_)]
+
+
 def hypotheses(model: HandModel, est: BlobEstimate, scale: float = 1.0,
                closed_too: bool = True) -> list[np.ndarray]:
     """Starting params (26,) on the blob: palm towards the camera or the back of the hand
@@ -122,8 +139,5 @@ def hypotheses(model: HandModel, est: BlobEstimate, scale: float = 1.0,
             p = np.zeros(dofs.N_PARAMS)
             p[dofs.ROTATION] = kinematics.palm_euler(rot @ model.canonical.T)
             p[dofs.TRANSLATION] = centre_cam - scale * rot @ (centre_rig - model.wrist)
-            closed = p.copy()
-            for name, value in _CLOSED.items():
-                closed[dofs.PARAM_INDEX[name]] = value
-            out += [p, closed] if closed_too else [p]
+            out += [p, closed(p)] if closed_too else [p]
     return out

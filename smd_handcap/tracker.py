@@ -54,6 +54,7 @@ class TrackerSettings:
     calibrate_frames: int = 20        # frames whose votes fix the hand scale (0: off)
     init_iterations: int = 60         # per hypothesis at (re-)initialisation
     init_closed: bool = True          # closed-hand hypotheses beside the open ones
+    recover_fingers: bool = True      # after a loss, also try the last palm with digits curled / open
     lost_residual_mm: float = 8.0     # rms residual of visible model points above this: lost
     lost_coverage: float = 0.55       # share of visible model points on hand pixels below this: lost
     lost_explained: float = 0.6       # share of hand pixels within 1 cm of the model below this: lost
@@ -301,12 +302,24 @@ class Tracker:
             return self._solve(depth, p, self.settings.init_iterations, near=True)
         if self._last_good is not None:
             # the hand is usually still near where the track was lost: if a solve from there
-            # fits well, that is the answer (blob hypotheses start from an open hand, far
-            # from, say, a fist)
-            p, iters, problem = self._solve(depth, self._last_good, self.settings.init_iterations)
-            if problem is not None and not self._is_lost(problem.fit_report(p)):
+            # fits well, that is the answer (blob hypotheses start from an open hand at the
+            # blob's centre, and a forearm-sized blob can fit one well too). Tried: the last
+            # pose as it was, with its digits curled and open.
+            best = None
+            self._calibration_paused = True
+            for p0 in init.recovery_hypotheses(self._last_good) if self.settings.recover_fingers \
+                    else [self._last_good]:
+                self.opt.reset()
+                p, iters, problem = self._solve(depth, p0, self.settings.init_iterations)
+                if problem is None:
+                    break
+                fit = problem.fit_report(p)
+                if best is None or fit.badness < best[0].badness:
+                    best = (fit, p, iters, problem)
+            self._calibration_paused = False
+            if best is not None and not self._is_lost(best[0]):
                 self._last_good = None
-                return p, iters, problem
+                return best[1], best[2], best[3]
         est = init.estimate_from_blob(depth, self.intr, self.hand_length * self.scale)
         if est is None:
             return None, 0, None
