@@ -49,7 +49,17 @@ def _prior_rows():
     return np.array(rows)
 
 
-_PRIOR_ROWS = _prior_rows()
+def _synergy_rows():
+    """(4,26) rows r = θ_pip − θ_mcp per long finger: the two flex together in grasps."""
+    rows = np.zeros((len(dofs.FINGERS), dofs.N_PARAMS))
+    for i, f in enumerate(dofs.FINGERS):
+        rows[i, dofs.PARAM_INDEX[f"{f}_pip_flex"]] = 1.0
+        rows[i, dofs.PARAM_INDEX[f"{f}_mcp_flex"]] = -1.0
+    return rows
+
+
+_PRIOR_ROWS = np.concatenate([_prior_rows(), _synergy_rows()])
+_N_NEIGHBOUR_ROWS = 2 * len(dofs.FINGERS)
 _XY_ONLY = np.array([[1.0], [1.0], [0.0]])      # H_E of a background point: x and y only
 _FINGER_BONES = [[dofs.BONE_INDEX[f"{f}{k}"] for k in (1, 2, 3)] for f in dofs.FINGERS]
 
@@ -127,7 +137,7 @@ class DepthProblem:
                  *, scale: float = 1.0, robust: float | None = 0.02,
                  visibility_every: int = 5, edge_px: float = 1.5, data_points: int = 0,
                  data_weight: float = 1.0, seed: int = 0, prior: float = 0.0,
-                 hidden_gain: float = 30.0):
+                 hidden_gain: float = 30.0, synergy: float = 0.0):
         self.model, self.pool, self.sampler, self.obs = model, pool, sampler, obs
         self.scale = scale
         self.n_params = dofs.N_PARAMS
@@ -143,7 +153,8 @@ class DepthProblem:
         self.active = None                             # (n,) bool: parameters being solved
         self.prior = prior
         self.hidden_gain = hidden_gain
-        self._set_prior_weight(np.full(len(_PRIOR_ROWS), prior))
+        self.synergy = synergy
+        self._set_prior_weight(self._row_weights(np.zeros(len(dofs.FINGERS), bool)))
         masks = np.array([np.isin(pool.part, bones) for bones in _FINGER_BONES], float)
         self._finger_share = masks / masks.sum(1, keepdims=True)        # (5,P)
         self._set_pairs(np.zeros(0, dtype=np.int64), np.zeros((0, 3)))   # none until visibility
@@ -193,7 +204,7 @@ class DepthProblem:
             hjv[:, n_model:] = jv[:, n_model:]                      # data term: H_E = I
             hjv *= wgt
             hv = jflat @ hjv.reshape(-1)
-        if self.prior:
+        if self.prior or self.synergy:
             qp = self._prior_q @ p
             value += 0.5 * float(qp @ p)
             g += qp
@@ -220,12 +231,17 @@ class DepthProblem:
         wgt = self._robust_weights(r)
         wgt[:, n_model:] *= self.data_weight
         out = 0.5 * np.sum(np.sum(r * r, -1) * wgt, -1)
-        if self.prior:
+        if self.prior or self.synergy:
             rp = pose @ _PRIOR_ROWS.T                        # (M,R)
             out = out + 0.5 * np.sum(self.prior_weight * rp * rp, -1)
         return out
 
     # -- helpers ---------------------------------------------------------------------------
+    def _row_weights(self, hidden: np.ndarray) -> np.ndarray:
+        """(R,) prior row weights for the fingers `hidden (5,)` bool."""
+        gain = np.where(hidden, self.hidden_gain, 1.0)
+        return np.concatenate([self.prior * np.repeat(gain, 2), self.synergy * gain])
+
     def _set_prior_weight(self, weight: np.ndarray) -> None:
         """(R,) weights of the prior rows; the prior is ½ pᵀ Q p with Q = Rᵀ diag(w) R."""
         self.prior_weight = weight
@@ -255,10 +271,10 @@ class DepthProblem:
         self.sampler.set_visibility(vis)
         if self.data_points:
             self._pair_data(pts, vis)
-        if self.prior:
-            seen = self._finger_share @ vis                     # (5,) share of each finger seen
+        if self.prior or self.synergy:
+            seen = self._finger_share @ vis                     # (4,) share of each finger seen
             hidden = seen < 0.15
-            self._set_prior_weight(self.prior * np.where(np.repeat(hidden, 2), self.hidden_gain, 1.0))
+            self._set_prior_weight(self._row_weights(hidden))
         return vis
 
     def _pair_data(self, pts: np.ndarray, vis: np.ndarray) -> None:
@@ -295,7 +311,7 @@ class DepthProblem:
         per_point = np.where(matched[:, None], along, lateral).mean(0)
         n_iter = self.sampler.n_points + self.data_points
         diag = n_iter * per_point
-        if self.prior:
+        if self.prior or self.synergy:
             diag = diag + np.sum(self.prior_weight[:, None] * _PRIOR_ROWS ** 2, 0)
         return diag
 

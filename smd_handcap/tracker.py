@@ -49,6 +49,9 @@ class TrackerSettings:
     data_points: int = 20             # data -> model pairs per visibility pass (0 = paper's form)
     pool_per_part: int = 60           # candidate surface points per phalanx (3x on the palm)
     prior: float = 2e-5               # neighbour-finger prior, m²/rad² (0 = paper's form)
+    synergy: float = 2e-5             # PIP-follows-MCP prior per finger, m²/rad² (0 = off);
+                                      #   8-take set: 11.1 -> 9.8 mm (the synthetic motions all
+                                      #   follow this synergy: the benchmark flatters it)
     wrist_margin: float = 0.0075      # hand pixels kept behind the predicted wrist plane, m
     prediction: float = 0.5           # damping of the constant-velocity prediction
     calibrate_frames: int = 20        # frames whose votes fix the hand scale (0: off)
@@ -211,7 +214,7 @@ class Tracker:
         return DepthProblem(self.model, self.pool, self.sampler, obs, scale=self.scale,
                             robust=s.robust, visibility_every=s.visibility_every,
                             edge_px=s.edge_px, data_points=s.data_points, seed=s.seed + self.frame,
-                            prior=s.prior)
+                            prior=s.prior, synergy=s.synergy)
 
     def _convergence(self):
         """Stop rule for a stochastic objective: each step jitters with the sample set, so
