@@ -64,6 +64,19 @@ _XY_ONLY = np.array([[1.0], [1.0], [0.0]])      # H_E of a background point: x a
 _FINGER_BONES = [[dofs.BONE_INDEX[f"{f}{k}"] for k in (1, 2, 3)] for f in dofs.FINGERS]
 
 
+_FINGER_SHARES: dict = {}
+
+
+def _finger_share(pool: SurfacePool) -> np.ndarray:
+    """(4,P) rows averaging a pool mask over each long finger's points (cached per pool)."""
+    key = id(pool.part)
+    hit = _FINGER_SHARES.get(key)
+    if hit is None or hit[0] is not pool.part:
+        masks = np.array([np.isin(pool.part, bones) for bones in _FINGER_BONES], float)
+        hit = _FINGER_SHARES[key] = (pool.part, masks / masks.sum(1, keepdims=True))
+    return hit[1]
+
+
 def residuals(obs: Observation, x: np.ndarray, edge_px: float = 0.0):
     """Residuals r (...,N,3) m, a flag (...,N) 'matched depth' and the observed unit normals
     (...,N,3) for points `x (...,N,3)` m in camera space (see `residuals_t`)."""
@@ -155,8 +168,7 @@ class DepthProblem:
         self.hidden_gain = hidden_gain
         self.synergy = synergy
         self._set_prior_weight(self._row_weights(np.zeros(len(dofs.FINGERS), bool)))
-        masks = np.array([np.isin(pool.part, bones) for bones in _FINGER_BONES], float)
-        self._finger_share = masks / masks.sum(1, keepdims=True)        # (5,P)
+        self._finger_share = _finger_share(pool)                        # (4,P)
         self._set_pairs(np.zeros(0, dtype=np.int64), np.zeros((0, 3)))   # none until visibility
         self._data_pixels = np.flatnonzero(obs.valid_flat)      # hand pixels, flat indices
 

@@ -49,9 +49,10 @@ class TrackerSettings:
     data_points: int = 20             # data -> model pairs per visibility pass (0 = paper's form)
     pool_per_part: int = 60           # candidate surface points per phalanx (3x on the palm)
     prior: float = 2e-5               # neighbour-finger prior, m²/rad² (0 = paper's form)
-    synergy: float = 2e-5             # PIP-follows-MCP prior per finger, m²/rad² (0 = off);
-                                      #   8-take set: 11.1 -> 9.8 mm (the synthetic motions all
-                                      #   follow this synergy: the benchmark flatters it)
+    synergy: float = 3e-4             # PIP-follows-MCP prior per finger, m²/rad² (0 = off);
+                                      #   12-take set: mean 10.7 -> 10.6 mm, median 7.1 -> 4.9,
+                                      #   frames < 20 mm 59 -> 73 % (the synthetic motions all
+                                      #   flex PIP with MCP: the benchmark flatters it)
     wrist_margin: float = 0.0075      # hand pixels kept behind the predicted wrist plane, m
     prediction: float = 0.5           # damping of the constant-velocity prediction
     calibrate_frames: int = 20        # frames whose votes fix the hand scale (0: off)
