@@ -297,13 +297,22 @@ def skin_packed_jacobian_t(model: HandModel, params: np.ndarray, packed: np.ndar
     added to PIP's with factor 2/3. All but the translations are linear in the packed
     w_nb (x_n, 1), so x and the Jacobian are one (72,4B) matrix, built from the pose
     alone, times `packed`: few NumPy calls per iteration, whatever the point count."""
-    params = np.asarray(params, float)
-    out = jacobian_rows(model, params) @ packed                      # (72,N)
+    return apply_rows(jacobian_rows(model, np.asarray(params, float)), packed)
+
+
+def apply_rows(rows: np.ndarray, packed: np.ndarray):
+    """(x (3,N), jac (26,3,N)) from `jacobian_rows (72,4B)` and `packed (4B,N)` points."""
+    out = rows @ packed                                              # (72,N)
     n = packed.shape[1]
     jac = np.empty((dofs.N_PARAMS, 3, n))
     jac[:3] = _I3_COLUMNS
     jac[3:] = out[3:].reshape(dofs.N_PARAMS - 3, 3, n)
     return out[:3], jac
+
+
+def skinning_from_rows(rows: np.ndarray) -> np.ndarray:
+    """(B,3,4) skinning matrices A_b held in the first 3 rows of `jacobian_rows`."""
+    return rows[:3].reshape(3, -1, 4).transpose(1, 0, 2)
 
 
 def jacobian_rows(model: HandModel, params: np.ndarray) -> np.ndarray:
@@ -321,10 +330,11 @@ def jacobian_rows(model: HandModel, params: np.ndarray) -> np.ndarray:
     f_q[:, :, 3] -= pl.pair_cd @ (skew_k @ frames[model.joint_bone, :3, 3:])[:, :, 0]
     out = np.zeros((dofs.N_PARAMS - 2, 3, b, 4))
     out[0] = a.transpose(1, 0, 2)
-    # palm rotations: [ω_r]× (A_b x − t) on every bone
-    a_t = a.copy()
-    a_t[:, :, 3] -= params[:3]
-    out[1:4] = ((palm_axes(params[3:6]) @ _SKEW).reshape(3, 1, 3, 3) @ a_t).transpose(0, 2, 1, 3)
+    # palm rotations r: [ω_r]× (A_b x − t) on every bone = [ω_r]× A_b, less ω_r × t on w
+    skew_r = (palm_axes(params[3:6]) @ _SKEW).reshape(9, 3)          # rows (r, i)
+    palm = skew_r @ out[0].reshape(3, 4 * b)                          # (9,4B)
+    palm[:, 3::4] -= (skew_r @ params[:3])[:, None]
+    out[1:4] = palm.reshape(3, 3, b, 4)
     out[pl.pair_row, :, pl.pair_bone, :] = f_q
     return out.reshape(3 * (dofs.N_PARAMS - 2), 4 * b)
 

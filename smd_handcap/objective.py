@@ -162,6 +162,7 @@ class DepthProblem:
         self.rng = np.random.default_rng(seed)
         self.idx = None
         self.last_p = None
+        self._last_rows = None                          # jacobian_rows at last_p
         self.last_fit = None                           # FitReport of the solved pose, if known
         self.active = None                             # (n,) bool: parameters being solved
         self.prior = prior
@@ -191,7 +192,9 @@ class DepthProblem:
         packed = self.pool.packed.take(self.idx, axis=0)
         if len(self.corr_idx):
             packed = np.concatenate([packed, self._corr_packed])
-        x, jac = kinematics.skin_packed_jacobian_t(self.model, p, packed.T)  # (3,N), (26,3,N)
+        rows = kinematics.jacobian_rows(self.model, p)
+        self._last_rows = rows                          # the visibility pass reuses its skinning
+        x, jac = kinematics.apply_rows(rows, packed.T)              # (3,N), (26,3,N)
         s = self.scale
         if s != 1.0:
             # scaling the hand about the wrist (at t) scales the posed offsets from t
@@ -278,7 +281,9 @@ class DepthProblem:
         return np.minimum(1.0, self.robust / np.maximum(norm, 1e-12))
 
     def update_visibility(self, p: np.ndarray) -> np.ndarray:
-        pts, nrm = posed_pool(self.model, p, self.pool, self.scale)
+        known = self._last_rows is not None and p is self.last_p
+        pts, nrm = posed_pool(self.model, p, self.pool, self.scale,
+                              kinematics.skinning_from_rows(self._last_rows) if known else None)
         vis = visible_points(pts, nrm, self.obs.intr)
         self.sampler.set_visibility(vis)
         if self.data_points:

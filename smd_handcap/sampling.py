@@ -72,11 +72,13 @@ def _pack(vectors, weights, w):
     return np.ascontiguousarray(packed.T)
 
 
-def posed_pool(model: HandModel, params: np.ndarray, pool: SurfacePool, scale: float = 1.0):
+def posed_pool(model: HandModel, params: np.ndarray, pool: SurfacePool, scale: float = 1.0,
+               skinning: np.ndarray | None = None):
     """Pool points (P,3) m and outward normals (P,3) in camera space at `params`, for the
     hand resized by `scale` about the wrist (eq. 1 on the packed pool: one sparse product
-    for both). The normals are blended, not unit: visibility reads only their direction."""
-    a = kinematics.skinning_matrices(model, params)              # (B,3,4)
+    for both). The normals are blended, not unit: visibility reads only their direction.
+    `skinning (B,3,4)`: the skinning matrices at `params` if already known."""
+    a = kinematics.skinning_matrices(model, params) if skinning is None else skinning
     if scale != 1.0:            # t + s (A x − t) = (s A + (1 − s) t e4ᵀ) x, as Σ_b w_b = 1
         a = a * scale
         a[:, :, 3] += (1.0 - scale) * params[:3]
