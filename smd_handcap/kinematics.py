@@ -105,8 +105,8 @@ class _Plan:
         self.rest_local_pair = np.repeat(self.rest_local[:, None], 2, axis=1)   # (B,2,4,4)
         self.rest_local_rot = self.rest_local[:, :3, :3].copy()
         joint_skew = skew(model.joint_axis)                            # (K,3,3)
-        self.joint_skew = joint_skew.reshape(-1, 9)                    # flat, for Rodrigues
-        self.joint_skew2 = (joint_skew @ joint_skew).reshape(-1, 9)
+        self.rodrigues_basis = np.stack([np.broadcast_to(np.eye(3), joint_skew.shape),
+                                         joint_skew, joint_skew @ joint_skew], 1).reshape(-1, 3, 9)
         # root_transform without the palm's own T(t)·R(r): canonical · T(−wrist), then the
         # palm bone's rest matrix
         fixed = np.eye(4)
@@ -205,9 +205,14 @@ def _forward_single(model: HandModel, p: np.ndarray):
     calls (the inner loop's cost is their count, not their arithmetic)."""
     pl = plan(model)
     ang = p[model.joint_param] * model.joint_factor
-    rots = np.empty((len(ang) + 1, 9))                              # Rodrigues, row-major
+    # Rodrigues R = I + sin·[a]× + (1 − cos)·[a]×², row-major, as one batched product
+    coef = np.empty((len(ang), 1, 3))
+    coef[:, 0, 0] = 1.0
+    coef[:, 0, 1] = np.sin(ang)
+    coef[:, 0, 2] = 1.0 - np.cos(ang)
+    rots = np.empty((len(ang) + 1, 9))
     rots[-1] = _I9
-    rots[:-1] = _I9 + np.sin(ang)[:, None] * pl.joint_skew + (1.0 - np.cos(ang))[:, None] * pl.joint_skew2
+    rots[:-1] = (coef @ pl.rodrigues_basis)[:, 0]
     slot = rots.reshape(-1, 3, 3)[pl.slots]                         # (B,3,3,3)
     pre1 = slot[:, 0] @ slot[:, 1]
     cz, sz = math.cos(p[3]), math.sin(p[3])         # palm_rotation for one pose, in floats

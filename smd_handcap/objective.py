@@ -189,9 +189,8 @@ class DepthProblem:
         if self.idx is None:
             self.resample(0)
         n_model = len(self.idx)
-        packed = self.pool.packed.take(self.idx, axis=0)
-        if len(self.corr_idx):
-            packed = np.concatenate([packed, self._corr_packed])
+        packed = self._packed_buffer(n_model)        # rows: this iteration's points, then pairs
+        self.pool.packed.take(self.idx, axis=0, out=packed[:n_model])
         rows = kinematics.jacobian_rows(self.model, p)
         self._last_rows = rows                          # the visibility pass reuses its skinning
         x, jac = kinematics.apply_rows(rows, packed.T)              # (3,N), (26,3,N)
@@ -201,7 +200,8 @@ class DepthProblem:
             t = p[:3, None]
             x = t + s * (x - t)
             jac[3:] *= s
-        r_model, matched, n = residuals_t(self.obs, x[:, :n_model], self.edge_px)
+        # (contiguous rows: the residuals' two dozen ufuncs run faster on them)
+        r_model, matched, n = residuals_t(self.obs, np.ascontiguousarray(x[:, :n_model]), self.edge_px)
         r = np.concatenate([r_model, x[:, n_model:] - self._corr_target_t], axis=1)   # (3,N+M)
         wgt = self._robust_weights_t(r)                 # IRLS weights (N+M,), 1 = least squares
         if self.data_weight != 1.0:
@@ -267,6 +267,15 @@ class DepthProblem:
         self.corr_idx, self.corr_target = idx, target
         self._corr_packed = self.pool.packed.take(idx, axis=0)
         self._corr_target_t = np.ascontiguousarray(target.T)
+        self._packed = None
+
+    def _packed_buffer(self, n_model: int) -> np.ndarray:
+        """(N+M,4B) packed rows: N for the sample set (filled per iteration), M pairs (fixed
+        until the next visibility pass)."""
+        if self._packed is None or len(self._packed) != n_model + len(self._corr_packed):
+            self._packed = np.empty((n_model + len(self._corr_packed), self.pool.packed.shape[1]))
+            self._packed[n_model:] = self._corr_packed
+        return self._packed
 
     def _robust_weights_t(self, r):
         """IRLS Huber weights (N,) for residuals `r (3,N)`: min(1, robust / |r|)."""

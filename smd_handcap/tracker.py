@@ -221,15 +221,17 @@ class Tracker:
         """Stop rule for a stochastic objective: each step jitters with the sample set, so
         convergence is judged by the net drift of the pose over a window of iterations."""
         s = self.settings
-        scale = PARAM_SCALE
+        inv_scale = 1.0 / PARAM_SCALE
         history = []
+        start = max(s.min_iterations, s.drift_window)
 
         def callback(iteration, p, value):
             history.append(p)
-            if iteration < max(s.min_iterations, s.drift_window) or s.tol <= 0:
+            if iteration < start or s.tol <= 0:
                 return False
-            drift = np.max(np.abs(p - history[-1 - s.drift_window]) / scale)
-            return drift < s.tol
+            drift = p - history[-1 - s.drift_window]
+            drift *= inv_scale
+            return float(np.max(np.abs(drift))) < s.tol
         callback.history = history
         return callback
 

@@ -181,8 +181,10 @@ class SMD:
                     mu = self.mu / self.g_ref if (self.normalize_mu and self.g_ref is not None) else self.mu
                     a_lo, a_hi = self.a_range[0] * self.a_ref, self.a_range[1] * self.a_ref
                     cap = self.max_step * s
-                a = self.a * np.maximum(0.5, 1.0 + mu * v * g)
-                self.a = np.minimum(np.maximum(a, a_lo), a_hi)
+                gain = mu * v
+                gain *= g
+                gain += 1.0
+                self.a = np.minimum(self.a * np.maximum(gain, 0.5), a_hi)   # a_lo: below
             if mu is None:              # the warm-up changed a_ref
                 a_lo, a_hi = self.a_range[0] * self.a_ref, self.a_range[1] * self.a_ref
                 cap = self.max_step * s
@@ -201,7 +203,12 @@ class SMD:
             # (5) eq. 21: the gradient that, unconstrained, would have produced this move.
             gc = (p - p_new) / a
             # (7) eq. 16 with the Gauss-Newton H v_i of step (6).
-            v = self.lam * v + a * (gc - self.lam * Hv)
+            if self.lam == 1.0:
+                gc -= Hv
+                gc *= a
+                v = v + gc
+            else:
+                v = self.lam * v + a * (gc - self.lam * Hv)
 
             done = monitor.update(p, p_new)
             p_prev, p = p, p_new
