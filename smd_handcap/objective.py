@@ -172,6 +172,7 @@ class DepthProblem:
         self._finger_share = _finger_share(pool)                        # (4,P)
         self._set_pairs(np.zeros(0, dtype=np.int64), np.zeros((0, 3)))   # none until visibility
         self._data_pixels = np.flatnonzero(obs.valid_flat)      # hand pixels, flat indices
+        self._fit_data = None                                    # fit_report's sample of them
 
     # -- Problem interface -----------------------------------------------------------------
     def resample(self, iteration: int) -> None:
@@ -347,14 +348,17 @@ class DepthProblem:
         vis = visible_points(pts, nrm, self.obs.intr)
         if not vis.any():
             return FitReport(np.inf, 0.0, 0.0)
-        r, matched, _ = residuals(self.obs, pts[vis], self.edge_px)
-        rms = float(np.sqrt(np.mean(np.sum(r * r, -1))))
+        seen = pts[vis]
+        r, matched, _ = residuals_t(self.obs, np.ascontiguousarray(seen.T), self.edge_px)
+        rms = float(np.sqrt(np.vdot(r, r) / len(seen)))
         # share of (a fixed sample of) hand pixels within 1 cm of the visible model surface
         pixels = self._data_pixels
         if len(pixels):
-            step = max(1, len(pixels) // 300)
-            data = self.obs.surface_t[:3].take(pixels[::step], axis=1).T
-            dist, _ = cKDTree(pts[vis]).query(data, distance_upper_bound=0.01)
+            if self._fit_data is None:
+                step = max(1, len(pixels) // 300)
+                self._fit_data = self.obs.surface_t[:3].take(pixels[::step], axis=1).T
+            tree = cKDTree(seen, balanced_tree=False, compact_nodes=False)
+            dist, _ = tree.query(self._fit_data, distance_upper_bound=0.01)
             explained = float(np.mean(np.isfinite(dist)))
         else:
             explained = 0.0
