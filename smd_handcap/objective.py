@@ -290,10 +290,12 @@ class DepthProblem:
         norm = np.linalg.norm(r, axis=-1)
         return np.minimum(1.0, self.robust / np.maximum(norm, 1e-12))
 
-    def update_visibility(self, p: np.ndarray) -> np.ndarray:
-        known = self._last_rows is not None and p is self.last_p
-        pts, nrm = posed_pool(self.model, p, self.pool, self.scale,
-                              kinematics.skinning_from_rows(self._last_rows) if known else None)
+    def update_visibility(self, p: np.ndarray, skinning: np.ndarray | None = None) -> np.ndarray:
+        """Visibility pass at `p` (`skinning (B,3,4)` there if known): sets the sampler's
+        visible points, the data pairs and the hidden fingers' prior weights."""
+        if skinning is None and self._last_rows is not None and p is self.last_p:
+            skinning = kinematics.skinning_from_rows(self._last_rows)
+        pts, nrm = posed_pool(self.model, p, self.pool, self.scale, skinning)
         vis = visible_points(pts, nrm, self.obs.intr)
         self.sampler.set_visibility(vis)
         if self.data_points:

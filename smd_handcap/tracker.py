@@ -103,6 +103,7 @@ class Tracker:
         self._start = None
         self._calibration_paused = False
         self._last_good = None      # (26,) the pose before the track was lost
+        self._segment_skinning = None   # (params, (B,3,4)) of the last segmentation
 
     def _make_optimiser(self):
         s = self.settings
@@ -201,10 +202,13 @@ class Tracker:
                 and not self._calibration_paused)
 
     def _segment(self, depth, p):
-        pts, _ = posed_pool(self.model, p, self.pool, self.scale)
-        kp = self.keypoints(p)
-        wrist = kp[0]
-        forward = kp[dofs.KEYPOINT_NAMES.index("middle_mcp")] - wrist
+        a = kinematics.skinning_matrices(self.model, p)              # (B,3,4), once per pose
+        self._segment_skinning = (p, a)                             # the first visibility pass's
+        pts, _ = posed_pool(self.model, p, self.pool, self.scale, a)
+        wrist, mcp = (a[self.model.keypoint_bone[k]] @ np.append(self.model.keypoint_rest[k], 1.0)
+                      for k in (0, dofs.KEYPOINT_NAMES.index("middle_mcp")))
+        wrist = p[:3] + self.scale * (wrist - p[:3])
+        forward = mcp - wrist                    # (the scale about the wrist keeps its direction)
         forward /= np.linalg.norm(forward)
         mask = segment.segment_predicted(depth, self.intr, pts, wrist, forward,
                                          wrist_margin=self.settings.wrist_margin)
@@ -289,7 +293,8 @@ class Tracker:
         problem.active = active
         if near:
             self._steps_from_curvature(problem, p0)
-        problem.update_visibility(p0)
+        seg = self._segment_skinning
+        problem.update_visibility(p0, seg[1] if seg is not None and seg[0] is p0 else None)
         stop = self._convergence()
         res = self.opt.minimize(problem, p0, max_iter=iterations or self.settings.iterations, callback=stop)
         # iterate averaging (Polyak): the stochastic steps jitter around the optimum, their
