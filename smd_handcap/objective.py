@@ -59,24 +59,7 @@ def _synergy_rows():
 
 
 _PRIOR_ROWS = np.concatenate([_prior_rows(), _synergy_rows()])
-_N_NEIGHBOUR_ROWS = 2 * len(dofs.FINGERS)
 _XY_ONLY = np.array([[1.0], [1.0], [0.0]])      # H_E of a background point: x and y only
-_FINGER_BONES = [[dofs.BONE_INDEX[f"{f}{k}"] for k in (1, 2, 3)] for f in dofs.FINGERS]
-
-
-_FINGER_SHARES: dict = {}
-
-
-def _finger_share(pool: SurfacePool) -> np.ndarray:
-    """(4,P) rows averaging a pool mask over each long finger's points (cached per pool)."""
-    key = id(pool.part)
-    hit = _FINGER_SHARES.get(key)
-    if hit is None or hit[0] is not pool.part:
-        masks = np.array([np.isin(pool.part, bones) for bones in _FINGER_BONES], float)
-        hit = _FINGER_SHARES[key] = (pool.part, masks / masks.sum(1, keepdims=True))
-    return hit[1]
-
-
 def residuals(obs: Observation, x: np.ndarray, edge_px: float = 0.0):
     """Residuals r (...,N,3) m, a flag (...,N) 'matched depth' and the observed unit normals
     (...,N,3) for points `x (...,N,3)` m in camera space (see `residuals_t`)."""
@@ -169,7 +152,6 @@ class DepthProblem:
         self.hidden_gain = hidden_gain
         self.synergy = synergy
         self._set_prior_weight(self._row_weights(np.zeros(len(dofs.FINGERS), bool)))
-        self._finger_share = _finger_share(pool)                        # (4,P)
         self._set_pairs(np.zeros(0, dtype=np.int64), np.zeros((0, 3)))   # none until visibility
         self._data_pixels = np.flatnonzero(obs.valid_flat)      # hand pixels, flat indices
         self._fit_data = None                                    # fit_report's sample of them
@@ -204,7 +186,7 @@ class DepthProblem:
         # (contiguous rows: the residuals' two dozen ufuncs run faster on them)
         r_model, matched, n = residuals_t(self.obs, np.ascontiguousarray(x[:, :n_model]), self.edge_px)
         r = np.concatenate([r_model, x[:, n_model:] - self._corr_target_t], axis=1)   # (3,N+M)
-        wgt = self._robust_weights_t(r)                 # IRLS weights (N+M,), 1 = least squares
+        wgt = self._robust_weights(r, axis=0)           # IRLS weights (N+M,), 1 = least squares
         if self.data_weight != 1.0:
             wgt[n_model:] *= self.data_weight
         wr = r * wgt
@@ -254,7 +236,7 @@ class DepthProblem:
 
     # -- helpers ---------------------------------------------------------------------------
     def _row_weights(self, hidden: np.ndarray) -> np.ndarray:
-        """(R,) prior row weights for the fingers `hidden (5,)` bool."""
+        """(R,) prior row weights for the long fingers `hidden (4,)` bool."""
         gain = np.where(hidden, self.hidden_gain, 1.0)
         return np.concatenate([self.prior * np.repeat(gain, 2), self.synergy * gain])
 
@@ -278,17 +260,12 @@ class DepthProblem:
             self._packed[n_model:] = self._corr_packed
         return self._packed
 
-    def _robust_weights_t(self, r):
-        """IRLS Huber weights (N,) for residuals `r (3,N)`: min(1, robust / |r|)."""
+    def _robust_weights(self, r, axis=-1):
+        """IRLS Huber weights min(1, robust / |r|) for residuals `r` whose 3 components lie
+        along `axis` (-1: (...,N,3); 0: (3,N), the inner loop's layout)."""
         if self.robust is None:
-            return np.ones(r.shape[1])
-        return self.robust / np.maximum(np.sqrt(np.add.reduce(r * r, 0)), self.robust)
-
-    def _robust_weights(self, r):
-        if self.robust is None:
-            return np.ones(r.shape[:-1])
-        norm = np.linalg.norm(r, axis=-1)
-        return np.minimum(1.0, self.robust / np.maximum(norm, 1e-12))
+            return np.ones(np.delete(r.shape, axis))
+        return self.robust / np.maximum(np.sqrt(np.add.reduce(r * r, axis)), self.robust)
 
     def update_visibility(self, p: np.ndarray, skinning: np.ndarray | None = None) -> np.ndarray:
         """Visibility pass at `p` (`skinning (B,3,4)` there if known): sets the sampler's
@@ -301,7 +278,7 @@ class DepthProblem:
         if self.data_points:
             self._pair_data(pts, vis)
         if self.prior or self.synergy:
-            seen = self._finger_share @ vis                     # (4,) share of each finger seen
+            seen = self.pool.finger_share @ vis                 # (4,) share of each finger seen
             hidden = seen < 0.15
             self._set_prior_weight(self._row_weights(hidden))
         return vis

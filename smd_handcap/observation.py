@@ -29,16 +29,10 @@ class Observation:
     valid_flat: np.ndarray     # (h·w,) bool
     nearest_ray_t: np.ndarray  # (2,h·w) (x/z, y/z) of the nearest valid pixel's ray
 
-    @property
-    def surface(self) -> np.ndarray:
-        """(h,w,6) view of `surface_t`: point and normal per pixel."""
-        return self.surface_t.reshape((6,) + self.valid.shape).transpose(1, 2, 0)
-
     def __post_init__(self):
         # constants of the per-iteration projection, made once per frame
         h, w = self.valid.shape
         i = self.intr
-        object.__setattr__(self, "width", w)
         object.__setattr__(self, "pixel_offset", (i.cx - self.x0, i.cy - self.y0))
         object.__setattr__(self, "quad", np.array([0, 1, w, w + 1])[:, None])   # bilinear
 

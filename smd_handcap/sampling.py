@@ -10,6 +10,7 @@ resolution z-buffer of it and marks points that face the camera and lie on top.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse
@@ -30,6 +31,13 @@ class SurfacePool:
                                # (kinematics.pack_points, transposed: one row per point)
     packed_both: object = None  # (2P,4B) sparse: `packed` over the same for the normals
                                 # (w = 0: rotation only); a point has 2-3 bones, not B
+
+    @cached_property
+    def finger_share(self) -> np.ndarray:
+        """(4,P) rows averaging a per-point mask over each long finger's points."""
+        bones = [[dofs.BONE_INDEX[f"{f}{k}"] for k in (1, 2, 3)] for f in dofs.FINGERS]
+        masks = np.array([np.isin(self.part, b) for b in bones], float)
+        return masks / masks.sum(1, keepdims=True)
 
 
 def make_pool(model: HandModel, per_part: int = 120, seed: int = 0) -> SurfacePool:
@@ -58,10 +66,10 @@ def make_pool(model: HandModel, per_part: int = 120, seed: int = 0) -> SurfacePo
     verts = t[tri]                                             # (P,3)
     rest = np.einsum("pk,pki->pi", bary, v[verts])
     weights = np.einsum("pk,pkb->pb", bary, dense[verts])
+    packed = _pack(rest, weights, 1.0)
     return SurfacePool(rest=rest, weights=weights, normals=normal[tri], part=np.concatenate(parts),
-                       packed=_pack(rest, weights, 1.0),
-                       packed_both=scipy.sparse.csr_matrix(np.concatenate(
-                           [_pack(rest, weights, 1.0), _pack(normal[tri], weights, 0.0)])))
+                       packed=packed, packed_both=scipy.sparse.csr_matrix(
+                           np.concatenate([packed, _pack(normal[tri], weights, 0.0)])))
 
 
 def _pack(vectors, weights, w):
