@@ -33,11 +33,15 @@ def rodrigues(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
                      txz - sy, tyz + sx, tz * z + c], -1).reshape(angle.shape + (3, 3))
 
 
+# skew(a) flattened = a @ _SKEW: (3,) -> (9,) row-major [a]×
+_SKEW = np.zeros((3, 9))
+for _i, _j, _k, _s in ((0, 1, 2, -1), (0, 2, 1, 1), (1, 0, 2, 1), (1, 2, 0, -1), (2, 0, 1, -1), (2, 1, 0, 1)):
+    _SKEW[_k, 3 * _i + _j] = _s
+
+
 def skew(a: np.ndarray) -> np.ndarray:
     """(...,3,3) cross-product matrices: skew(a) @ b = a × b."""
-    z = np.zeros(a.shape[:-1])
-    x, y, w = a[..., 0], a[..., 1], a[..., 2]
-    return np.stack([z, -w, y, w, z, -x, -y, x, z], -1).reshape(a.shape[:-1] + (3, 3))
+    return (a @ _SKEW).reshape(a.shape[:-1] + (3, 3))
 
 
 _I3 = np.eye(3)
@@ -130,8 +134,7 @@ class _Plan:
         self.pair_param, self.pair_bone = np.nonzero(np.any(cd != 0, axis=-1))
         self.pair_cd = np.ascontiguousarray(cd[self.pair_param, self.pair_bone])  # (Q,K)
         self.pair_row = self.pair_param + 4           # row block in jacobian_rows' layout
-        self.kp_local = np.einsum("kij,kj->ki", self.rest_inv[model.keypoint_bone, :3, :3],
-                                  model.keypoint_rest) + self.rest_inv[model.keypoint_bone, :3, 3]
+        self.kp_rest_h = np.concatenate([model.keypoint_rest, np.ones((len(model.keypoint_rest), 1))], 1)
 
 
 _plans: "weakref.WeakKeyDictionary[HandModel, _Plan]" = weakref.WeakKeyDictionary()
@@ -258,10 +261,13 @@ def skin(model: HandModel, params: np.ndarray) -> np.ndarray:
 
 def keypoints(model: HandModel, params: np.ndarray) -> np.ndarray:
     """(...,21,3) keypoints in camera space (MediaPipe order, dofs.KEYPOINT_NAMES)."""
-    params = np.asarray(params, float)
-    g = _forward_single(model, params)[0] if params.ndim == 1 else pose_bones(model, params)
-    g = g[..., model.keypoint_bone, :, :]                           # (...,21,4,4)
-    return np.einsum("...kij,kj->...ki", g[..., :3, :3], plan(model).kp_local) + g[..., :3, 3]
+    return keypoints_from_skinning(model, skinning_matrices(model, params))
+
+
+def keypoints_from_skinning(model: HandModel, a: np.ndarray) -> np.ndarray:
+    """(...,21,3) keypoints from the skinning matrices `a (...,B,3,4)` of a pose: each is
+    rigid on its bone, A_b (x_rest, 1)."""
+    return (a[..., model.keypoint_bone, :, :] @ plan(model).kp_rest_h[..., None])[..., 0]
 
 
 def skin_points_with_jacobian(model: HandModel, params: np.ndarray, points_rest: np.ndarray,
@@ -278,12 +284,6 @@ def pack_points(points_rest: np.ndarray, weights: np.ndarray) -> np.ndarray:
     one matrix product each (`skin_packed_jacobian_t`); a fixed point set packs once."""
     ph = np.concatenate([points_rest, np.ones((len(points_rest), 1))], axis=1)     # (N,4)
     return (weights.T[:, None, :] * ph.T[None, :, :]).reshape(-1, len(points_rest))
-
-
-# skew(a) flattened = a @ _SKEW: (3,) -> (9,) row-major [a]×
-_SKEW = np.zeros((3, 9))
-for _i, _j, _k, _s in ((0, 1, 2, -1), (0, 2, 1, 1), (1, 0, 2, 1), (1, 2, 0, -1), (2, 0, 1, -1), (2, 1, 0, 1)):
-    _SKEW[_k, 3 * _i + _j] = _s
 
 
 def skin_points_jacobian_t(model: HandModel, params: np.ndarray, points_rest: np.ndarray,
@@ -329,7 +329,7 @@ def jacobian_rows(model: HandModel, params: np.ndarray) -> np.ndarray:
     a = np.matmul(g[:, :3, :], pl.rest_inv)                        # (B,3,4) skinning matrices
     # world axes of the elemental joints: slot j of bone b turns about frame_b · prefix_j · axis
     slot_axes = frames[:, None, :3, :3] @ prefix @ pl.slot_axis[..., None]   # (B,3,3,1)
-    skew_k = (slot_axes.reshape(-1, 3)[pl.joint_slot] @ _SKEW).reshape(-1, 3, 3)   # [a_k]×
+    skew_k = skew(slot_axes.reshape(-1, 3)[pl.joint_slot])          # (K,3,3) [a_k]×
     # Σ_k C_pk D_kb [a_k]× (A_b − o_k e4ᵀ) for the (param, bone) pairs q of one finger
     f_q = (pl.pair_cd @ skew_k.reshape(-1, 9)).reshape(-1, 3, 3) @ a[pl.pair_bone]   # (Q,3,4)
     f_q[:, :, 3] -= pl.pair_cd @ (skew_k @ frames[model.joint_bone, :3, 3:])[:, :, 0]

@@ -103,7 +103,6 @@ class Tracker:
         self._start = None
         self._calibration_paused = False
         self._last_good = None      # (26,) the pose before the track was lost
-        self._segment_skinning = None   # (params, (B,3,4)) of the last segmentation
 
     def _make_optimiser(self):
         s = self.settings
@@ -177,8 +176,10 @@ class Tracker:
         return (fit.rms * 1000 > s.lost_residual_mm or fit.coverage < s.lost_coverage
                 or fit.explained < s.lost_explained)
 
-    def keypoints(self, p: np.ndarray) -> np.ndarray:
-        kp = kinematics.keypoints(self.model, p)
+    def keypoints(self, p: np.ndarray, skinning: np.ndarray | None = None) -> np.ndarray:
+        """(21,3) keypoints at p for the calibrated hand size (`skinning` at p if known)."""
+        kp = (kinematics.keypoints(self.model, p) if skinning is None
+              else kinematics.keypoints_from_skinning(self.model, skinning))
         return p[:3] + self.scale * (kp - p[:3])
 
     # -- internals -------------------------------------------------------------------------
@@ -202,17 +203,16 @@ class Tracker:
                 and not self._calibration_paused)
 
     def _segment(self, depth, p):
-        a = kinematics.skinning_matrices(self.model, p)              # (B,3,4), once per pose
-        self._segment_skinning = (p, a)                             # the first visibility pass's
+        """(observation of the hand around pose p, the skinning matrices at p (B,3,4))."""
+        a = kinematics.skinning_matrices(self.model, p)              # once per pose
         pts, _ = posed_pool(self.model, p, self.pool, self.scale, a)
-        wrist, mcp = (a[self.model.keypoint_bone[k]] @ np.append(self.model.keypoint_rest[k], 1.0)
-                      for k in (0, dofs.KEYPOINT_NAMES.index("middle_mcp")))
-        wrist = p[:3] + self.scale * (wrist - p[:3])
-        forward = mcp - wrist                    # (the scale about the wrist keeps its direction)
+        kp = self.keypoints(p, a)
+        wrist = kp[0]
+        forward = kp[dofs.KEYPOINT_NAMES.index("middle_mcp")] - wrist
         forward /= np.linalg.norm(forward)
         mask = segment.segment_predicted(depth, self.intr, pts, wrist, forward,
                                          wrist_margin=self.settings.wrist_margin)
-        return make_observation(depth, mask, self.intr)
+        return make_observation(depth, mask, self.intr), a
 
     def _problem(self, obs):
         s = self.settings
@@ -286,15 +286,16 @@ class Tracker:
         return p, iters, problem
 
     def _solve(self, depth, p0, iterations=None, obs=None, active=None, near=False):
-        obs = obs or self._segment(depth, p0)
+        skinning = None
+        if obs is None:
+            obs, skinning = self._segment(depth, p0)
         if obs is None:
             return p0, 0, None
         problem = self._problem(obs)
         problem.active = active
         if near:
             self._steps_from_curvature(problem, p0)
-        seg = self._segment_skinning
-        problem.update_visibility(p0, seg[1] if seg is not None and seg[0] is p0 else None)
+        problem.update_visibility(p0, skinning)
         stop = self._convergence()
         res = self.opt.minimize(problem, p0, max_iter=iterations or self.settings.iterations, callback=stop)
         # iterate averaging (Polyak): the stochastic steps jitter around the optimum, their
