@@ -144,7 +144,7 @@ class SMD:
         history, n_evals, failures = [], 0, 0
         p_prev, converged, message, it = None, False, "max_iter reached", 0
 
-        mu = None                       # μ per parameter, fixed once the warm-up is over
+        a_ref = None                    # the a_0 that mu, a_lo, a_hi and cap were derived from
         while it < max_iter:
             problem.resample(it)
             # (1) + (6): g_i and H v_i from one Jacobian at p_i.
@@ -173,21 +173,19 @@ class SMD:
                 break
 
             # (2) step sizes: warm-up estimate from |g| (§5.1), afterwards eq. 14.
-            if self.a is None or self.warming_up:
+            warming = self.a is None or self.warming_up
+            if warming:
                 self._warmup(g, s)
-                mu = None
-            else:
-                if mu is None:
-                    mu = self.mu / self.g_ref if (self.normalize_mu and self.g_ref is not None) else self.mu
-                    a_lo, a_hi = self.a_range[0] * self.a_ref, self.a_range[1] * self.a_ref
-                    cap = self.max_step * s
+            if self.a_ref is not a_ref:     # a_0 (re)set: the constants that follow from it
+                a_ref = self.a_ref
+                mu = self.mu / self.g_ref if (self.normalize_mu and self.g_ref is not None) else self.mu
+                a_lo, a_hi = self.a_range[0] * a_ref, self.a_range[1] * a_ref
+                cap = self.max_step * s
+            if not warming:
                 gain = mu * v
                 gain *= g
                 gain += 1.0
-                self.a = np.minimum(self.a * np.maximum(gain, 0.5), a_hi)   # a_lo: below
-            if mu is None:              # the warm-up changed a_ref
-                a_lo, a_hi = self.a_range[0] * self.a_ref, self.a_range[1] * self.a_ref
-                cap = self.max_step * s
+                self.a = np.minimum(self.a * np.maximum(gain, 0.5), a_hi)   # a_lo applied below
             # Blow-up guard: no parameter may move more than max_step·param_scale in one
             # iteration. It is applied to a itself (a_k <= max_step·s_k/|g_k|), not to the
             # step: then eqs. 11-16 stay exact for the a actually used, and an oscillation
