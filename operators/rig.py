@@ -134,15 +134,18 @@ class SMDHAND_OT_add_builtin_hand(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class SMDHAND_OT_auto_map(bpy.types.Operator):
+class _NeedsRig:
+    """Operators that act on the rig: the active armature, a mesh it deforms, or the scene's rig."""
+    @classmethod
+    def poll(cls, context):
+        return rig_objects(context)[0] is not None
+
+
+class SMDHAND_OT_auto_map(_NeedsRig, bpy.types.Operator):
     """Map the rig's bones onto the hand model's 16 bones by their names"""
     bl_idname = "smd_handcap.auto_map"
     bl_label = "Auto-map"
     bl_options = {"REGISTER", "UNDO"}
-
-    @classmethod
-    def poll(cls, context):
-        return rig_objects(context)[0] is not None
 
     def execute(self, context):
         arm, _ = rig_objects(context)
@@ -159,15 +162,11 @@ class SMDHAND_OT_auto_map(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class SMDHAND_OT_use_rig(bpy.types.Operator):
+class SMDHAND_OT_use_rig(_NeedsRig, bpy.types.Operator):
     """Check the rig's bone mapping (auto-mapping it when empty) and track with this rig"""
     bl_idname = "smd_handcap.use_rig"
     bl_label = "Use Rig"
     bl_options = {"REGISTER", "UNDO"}
-
-    @classmethod
-    def poll(cls, context):
-        return rig_objects(context)[0] is not None
 
     def execute(self, context):
         arm, mesh = rig_objects(context)
