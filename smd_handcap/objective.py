@@ -50,26 +50,31 @@ def _prior_rows():
 
 
 def _synergy_rows():
-    """(4,26) rows r = θ_pip − θ_mcp per long finger: the two flex together in grasps."""
-    rows = np.zeros((len(dofs.FINGERS), dofs.N_PARAMS))
-    for i, f in enumerate(dofs.FINGERS):
-        rows[i, dofs.PARAM_INDEX[f"{f}_pip_flex"]] = 1.0
-        rows[i, dofs.PARAM_INDEX[f"{f}_mcp_flex"]] = -1.0
+    """(5,26) rows r = θ_distal − θ_proximal per digit (thumb IP − MCP, then PIP − MCP of
+    each long finger): the two flex together in grasps, and without this a digit seen
+    end-on trades one joint for the other (a thumb with MCP 0° and IP 90°)."""
+    rows = np.zeros((len(dofs.DIGITS), dofs.N_PARAMS))
+    for i, d in enumerate(dofs.DIGITS):
+        distal, proximal = ("ip_flex", "mcp_flex") if d == "thumb" else ("pip_flex", "mcp_flex")
+        rows[i, dofs.PARAM_INDEX[f"{d}_{distal}"]] = 1.0
+        rows[i, dofs.PARAM_INDEX[f"{d}_{proximal}"]] = -1.0
     return rows
 
 
 _PRIOR_ROWS = np.concatenate([_prior_rows(), _synergy_rows()])
 _XY_ONLY = np.array([[1.0], [1.0], [0.0]])      # H_E of a background point: x and y only
-def residuals(obs: Observation, x: np.ndarray, edge_px: float = 0.0):
+def residuals(obs: Observation, x: np.ndarray, edge_px: float = 0.0, occlusion=None):
     """Residuals r (...,N,3) m, a flag (...,N) 'matched depth' and the observed unit normals
     (...,N,3) for points `x (...,N,3)` m in camera space (see `residuals_t`)."""
-    r, matched, n = residuals_t(obs, np.swapaxes(x, -1, -2), edge_px)
+    r, matched, n = residuals_t(obs, np.swapaxes(x, -1, -2), edge_px, occlusion)
     return np.swapaxes(r, -1, -2), matched, np.swapaxes(n, -1, -2)
 
 
-def residuals_t(obs: Observation, x: np.ndarray, edge_px: float = 0.0):
+def residuals_t(obs: Observation, x: np.ndarray, edge_px: float = 0.0, occlusion=None):
     """`residuals` for points laid out component-major, `x (...,3,N)` m: returns r (...,3,N),
-    matched (...,N), n (...,3,N). The inner loop's form: it runs on ~65 points, where a
+    matched (...,N), n (...,3,N). With `occlusion` m (or (N,) m per point), a point lying more than that
+    behind the observed surface is taken as hidden in the data (by a nearer part or object
+    the model's own visibility missed): residual and normal 0, no pull. The inner loop's form: it runs on ~65 points, where a
     NumPy call costs more than its arithmetic, so every step is one plain ufunc or `take`
     on contiguous rows (np.clip, np.sum, np.stack cost several times more)."""
     intr = obs.intr
@@ -110,7 +115,10 @@ def residuals_t(obs: Observation, x: np.ndarray, edge_px: float = 0.0):
     sn = top if top.ndim == 2 else np.moveaxis(top, 0, -2)               # (...,6,N)
     n = sn[..., 3:, :]
     n = n / np.sqrt(np.maximum(np.add.reduce(n * n, -2, keepdims=True), 1e-24))
-    r_plane = n * np.add.reduce(n * (x - sn[..., :3, :]), -2, keepdims=True)
+    offset = np.add.reduce(n * (x - sn[..., :3, :]), -2, keepdims=True)   # > 0: in front
+    if occlusion is not None:                   # a float m, or (N,) m per point
+        n *= offset >= -occlusion
+    r_plane = n * offset
     # background: the nearest pixel with depth, at the point's own depth (no depth match)
     ray = obs.nearest_ray_t.take(nearest, axis=-1)                       # (2,...,N)
     lat = x[..., :2, :] - (ray * z if ray.ndim == 2 else np.moveaxis(ray * z, 0, -2))
@@ -133,13 +141,17 @@ class DepthProblem:
                  *, scale: float = 1.0, robust: float | None = 0.02,
                  visibility_every: int = 5, edge_px: float = 1.5, data_points: int = 0,
                  data_weight: float = 1.0, seed: int = 0, prior: float = 0.0,
-                 hidden_gain: float = 30.0, synergy: float = 0.0):
+                 hidden_gain: float = 30.0, synergy: float = 0.0, occlusion: float = 0.0):
         self.model, self.pool, self.sampler, self.obs = model, pool, sampler, obs
         self.scale = scale
         self.n_params = dofs.N_PARAMS
         self.robust = robust
         self.visibility_every = visibility_every
         self.edge_px = edge_px
+        self.occlusion = occlusion
+        # per pool point: the palm is never taken as hidden in the data (a finger in front
+        # of it in the data is a finger the model must put there, not an occluder)
+        self._occlusion_pool = np.where(pool.part == dofs.BONE_INDEX["palm"], np.inf, occlusion)
         self.data_points = data_points
         self.data_weight = data_weight
         self.rng = np.random.default_rng(seed)
@@ -151,7 +163,7 @@ class DepthProblem:
         self.prior = prior
         self.hidden_gain = hidden_gain
         self.synergy = synergy
-        self._set_prior_weight(self._row_weights(np.zeros(len(dofs.FINGERS), bool)))
+        self._set_prior_weight(self._row_weights(np.zeros(len(dofs.DIGITS), bool)))
         self._set_pairs(np.zeros(0, dtype=np.int64), np.zeros((0, 3)))   # none until visibility
         self._data_pixels = np.flatnonzero(obs.valid_flat)      # hand pixels, flat indices
         self._fit_data = None                                    # fit_report's sample of them
@@ -184,7 +196,8 @@ class DepthProblem:
             x = t + s * (x - t)
             jac[3:] *= s
         # (contiguous rows: the residuals' two dozen ufuncs run faster on them)
-        r_model, matched, n = residuals_t(self.obs, np.ascontiguousarray(x[:, :n_model]), self.edge_px)
+        r_model, matched, n = residuals_t(self.obs, np.ascontiguousarray(x[:, :n_model]), self.edge_px,
+                                           self.occlusion_of(self.idx))
         r = np.concatenate([r_model, x[:, n_model:] - self._corr_target_t], axis=1)   # (3,N+M)
         wgt = self._robust_weights(r, axis=0)           # IRLS weights (N+M,), 1 = least squares
         if self.data_weight != 1.0:
@@ -224,7 +237,7 @@ class DepthProblem:
         x = kinematics.skin_points(self.model, pose, self.pool.rest[idx], self.pool.weights[idx])
         t = pose[:, None, :3]
         x = t + self.scale * (x - t)
-        r_model, _, _ = residuals(self.obs, x[:, :n_model], self.edge_px)
+        r_model, _, _ = residuals(self.obs, x[:, :n_model], self.edge_px, self.occlusion_of(self.idx))
         r = np.concatenate([r_model, x[:, n_model:] - self.corr_target], axis=1)
         wgt = self._robust_weights(r)
         wgt[:, n_model:] *= self.data_weight
@@ -235,10 +248,14 @@ class DepthProblem:
         return out
 
     # -- helpers ---------------------------------------------------------------------------
+    def occlusion_of(self, idx: np.ndarray):
+        """Occlusion thresholds (N,) m of pool points `idx` (residuals_t), or None: off."""
+        return self._occlusion_pool.take(idx) if self.occlusion else None
+
     def _row_weights(self, hidden: np.ndarray) -> np.ndarray:
-        """(R,) prior row weights for the long fingers `hidden (4,)` bool."""
+        """(R,) prior row weights for the digits `hidden (5,)` bool (dofs.DIGITS order)."""
         gain = np.where(hidden, self.hidden_gain, 1.0)
-        return np.concatenate([self.prior * np.repeat(gain, 2), self.synergy * gain])
+        return np.concatenate([self.prior * np.repeat(gain[1:], 2), self.synergy * gain])
 
     def _set_prior_weight(self, weight: np.ndarray) -> None:
         """(R,) weights of the prior rows; the prior is ½ pᵀ Q p with Q = Rᵀ diag(w) R."""
@@ -272,13 +289,13 @@ class DepthProblem:
         visible points, the data pairs and the hidden fingers' prior weights."""
         if skinning is None and self._last_rows is not None and p is self.last_p:
             skinning = kinematics.skinning_from_rows(self._last_rows)
-        pts, nrm = posed_pool(self.model, p, self.pool, self.scale, skinning)
-        vis = visible_points(pts, nrm, self.obs.intr)
+        pts, nrm, occ = posed_pool(self.model, p, self.pool, self.scale, skinning)
+        vis = visible_points(pts, nrm, occ, self.obs.intr)
         self.sampler.set_visibility(vis)
         if self.data_points:
             self._pair_data(pts, vis)
         if self.prior or self.synergy:
-            seen = self.pool.finger_share @ vis                 # (4,) share of each finger seen
+            seen = self.pool.digit_share @ vis                  # (5,) share of each digit seen
             hidden = seen < 0.15
             self._set_prior_weight(self._row_weights(hidden))
         return vis
@@ -310,7 +327,7 @@ class DepthProblem:
         if self.scale != 1.0:
             jac[3:] *= self.scale
             x_t = p[:3, None] + self.scale * (x_t - p[:3, None])
-        _, matched, n = residuals(self.obs, x_t.T, self.edge_px)
+        _, matched, n = residuals(self.obs, x_t.T, self.edge_px, self.occlusion_of(idx))
         jn = jac.transpose(2, 1, 0)                                  # (N,3,26)
         along = np.einsum("ni,nip->np", n, jn) ** 2                  # |nᵀ J_k|² where matched
         lateral = jn[:, 0] ** 2 + jn[:, 1] ** 2                      # background: x, y only
@@ -323,12 +340,13 @@ class DepthProblem:
 
     def fit_report(self, p: np.ndarray) -> "FitReport":
         """How well the pose explains the frame, both ways (model -> data, data -> model)."""
-        pts, nrm = posed_pool(self.model, p, self.pool, self.scale)
-        vis = visible_points(pts, nrm, self.obs.intr)
+        pts, nrm, occ = posed_pool(self.model, p, self.pool, self.scale)
+        vis = visible_points(pts, nrm, occ, self.obs.intr)
         if not vis.any():
             return FitReport(np.inf, 0.0, 0.0)
         seen = pts[vis]
-        r, matched, _ = residuals_t(self.obs, np.ascontiguousarray(seen.T), self.edge_px)
+        r, matched, _ = residuals_t(self.obs, np.ascontiguousarray(seen.T), self.edge_px,
+                                    self.occlusion_of(np.flatnonzero(vis)))
         rms = float(np.sqrt(np.vdot(r, r) / len(seen)))
         # share of (a fixed sample of) hand pixels within 1 cm of the visible model surface
         pixels = self._data_pixels

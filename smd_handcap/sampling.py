@@ -19,6 +19,11 @@ from . import dofs, kinematics
 from .camera import Intrinsics
 from .hand_model import HandModel
 
+# Visibility (z-buffer of occluder points), at the tracking resolution (<= 320 px wide):
+VIS_CELL = 3                  # px per z-buffer cell (about 5 mm at 0.45 m)
+VIS_TOLERANCE = 0.008         # m: this far behind the nearest surface still counts as seen
+OCCLUDER_SPACING = 0.006      # m between occluder points, about a cell: few holes
+
 
 @dataclass(frozen=True)
 class SurfacePool:
@@ -29,13 +34,15 @@ class SurfacePool:
     part: np.ndarray          # (P,) bone index of the part the point belongs to
     packed: np.ndarray = None  # (P,4B) rest position and weights packed for the inner loop
                                # (kinematics.pack_points, transposed: one row per point)
-    packed_both: object = None  # (2P,4B) sparse: `packed` over the same for the normals
-                                # (w = 0: rotation only); a point has 2-3 bones, not B
+    packed_posing: object = None  # (2P+Q,4B) sparse: `packed`, the same for the normals
+                                  # (w = 0: rotation only), then the Q occluders; a point
+                                  # has 2-3 bones, not B
+    n_occluders: int = 0      # Q: evenly spaced skin points that z-buffer the visibility pass
 
     @cached_property
-    def finger_share(self) -> np.ndarray:
-        """(4,P) rows averaging a per-point mask over each long finger's points."""
-        bones = [[dofs.BONE_INDEX[f"{f}{k}"] for k in (1, 2, 3)] for f in dofs.FINGERS]
+    def digit_share(self) -> np.ndarray:
+        """(5,P) rows averaging a per-point mask over each digit's points (dofs.DIGITS order)."""
+        bones = [[dofs.BONE_INDEX[f"{d}{k}"] for k in (1, 2, 3)] for d in dofs.DIGITS]
         masks = np.array([np.isin(self.part, b) for b in bones], float)
         return masks / masks.sum(1, keepdims=True)
 
@@ -67,9 +74,35 @@ def make_pool(model: HandModel, per_part: int = 120, seed: int = 0) -> SurfacePo
     rest = np.einsum("pk,pki->pi", bary, v[verts])
     weights = np.einsum("pk,pkb->pb", bary, dense[verts])
     packed = _pack(rest, weights, 1.0)
+    occ_rest, occ_weights = _occluders(model, rng)
+    posing = np.concatenate([packed, _pack(normal[tri], weights, 0.0), _pack(occ_rest, occ_weights, 1.0)])
     return SurfacePool(rest=rest, weights=weights, normals=normal[tri], part=np.concatenate(parts),
-                       packed=packed, packed_both=scipy.sparse.csr_matrix(
-                           np.concatenate([packed, _pack(normal[tri], weights, 0.0)])))
+                       packed=packed, packed_posing=scipy.sparse.csr_matrix(posing),
+                       n_occluders=len(occ_rest))
+
+
+def _occluders(model: HandModel, rng, spacing: float = OCCLUDER_SPACING):
+    """(rest (Q,3) m, weights (Q,B)): skin points about `spacing` apart, whatever the
+    rig's mesh resolution: dense area samples averaged per part on a `spacing` grid."""
+    v, t = model.vertices, model.triangles
+    a, b, c = v[t[:, 0]], v[t[:, 1]], v[t[:, 2]]
+    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    n = int(min(4e5, max(1000, 16 * area.sum() / spacing ** 2)))    # ~16 samples per cell
+    tri = np.searchsorted(np.cumsum(area), rng.uniform(0, area.sum(), n))
+    tri = np.minimum(tri, len(t) - 1)
+    r1, r2 = rng.uniform(size=(2, n))
+    s1 = np.sqrt(r1)
+    bary = np.stack([1 - s1, s1 * (1 - r2), s1 * r2], 1)
+    rest = np.einsum("pk,pki->pi", bary, v[t[tri]])
+    weights = np.einsum("pk,pkb->pb", bary, model.dense_weights()[t[tri]])
+    cell = np.floor(rest / spacing).astype(np.int64)
+    cell -= cell.min(0)
+    span = cell.max(0) + 1
+    key = ((model.triangle_part()[tri] * span[0] + cell[:, 0]) * span[1] + cell[:, 1]) * span[2] + cell[:, 2]
+    _, group = np.unique(key, return_inverse=True)
+    count = np.bincount(group)[:, None]
+    mean = lambda x: np.stack([np.bincount(group, col) for col in x.T], 1) / count   # noqa: E731
+    return mean(rest), mean(weights)
 
 
 def _pack(vectors, weights, w):
@@ -82,26 +115,42 @@ def _pack(vectors, weights, w):
 
 def posed_pool(model: HandModel, params: np.ndarray, pool: SurfacePool, scale: float = 1.0,
                skinning: np.ndarray | None = None):
-    """Pool points (P,3) m and outward normals (P,3) in camera space at `params`, for the
-    hand resized by `scale` about the wrist (eq. 1 on the packed pool: one sparse product
-    for both). The normals are blended, not unit: visibility reads only their direction.
-    `skinning (B,3,4)`: the skinning matrices at `params` if already known."""
+    """Pool points (P,3) m, their outward normals (P,3) and the occluders (Q,3) m in camera
+    space at `params`, for the hand resized by `scale` about the wrist (eq. 1 on the packed
+    pool: one sparse product for all three). The normals are blended, not unit: visibility
+    reads only their direction. `skinning (B,3,4)`: the skinning matrices at `params` if
+    already known."""
     a = kinematics.skinning_matrices(model, params) if skinning is None else skinning
     if scale != 1.0:            # t + s (A x − t) = (s A + (1 − s) t e4ᵀ) x, as Σ_b w_b = 1
         a = a * scale
         a[:, :, 3] += (1.0 - scale) * params[:3]
-    both = pool.packed_both @ a.transpose(0, 2, 1).reshape(-1, 3)  # (2P,3): rows 4b+j of A_bᵀ
-    return both[:len(pool.part)], both[len(pool.part):]
+    posed = pool.packed_posing @ a.transpose(0, 2, 1).reshape(-1, 3)  # rows 4b+j of A_bᵀ
+    n = len(pool.part)
+    return posed[:n], posed[n:2 * n], posed[2 * n:]
 
 
-def visible_points(points: np.ndarray, normals: np.ndarray, intr: Intrinsics,
-                   cell: int = 4, tolerance: float = 0.012) -> np.ndarray:
+def visible_points(points: np.ndarray, normals: np.ndarray, occluders: np.ndarray,
+                   intr: Intrinsics, cell: int = VIS_CELL, tolerance: float = VIS_TOLERANCE) -> np.ndarray:
     """(P,) bool: the point faces the camera and is within `tolerance` m of the nearest
-    surface in its cell of a z-buffer `cell` pixels wide."""
+    occluder (Q,3) in its cell of a z-buffer `cell` pixels wide. The occluders are the
+    evenly spaced skin points of the pool (`posed_pool`), not the sparse sample pool
+    itself: a cell that no front point happens to fall in would show what is behind it,
+    e.g. the inside of a curled finger, which then pulls hard on the pose."""
+    w, h = -(-intr.width // cell), -(-intr.height // cell)
+    zbuf = np.full(w * h, np.inf)
+    cellid, ok = _cells(occluders, intr, cell, w, h)
+    np.minimum.at(zbuf, cellid[ok], occluders[ok, 2])
+    cellid, ok = _cells(points, intr, cell, w, h)
+    ok &= (normals * points) @ _ONES3 < 0                        # facing the camera
+    ok &= points[:, 2] <= zbuf.take(cellid) + tolerance
+    return ok
+
+
+def _cells(points, intr: Intrinsics, cell: int, w: int, h: int):
+    """(cell index (N,) int, in the image and in front of the camera (N,) bool)."""
     x, y, z = points.T
     ok = z > 1e-3
     iz = 1.0 / np.maximum(z, 1e-3)
-    w, h = -(-intr.width // cell), -(-intr.height // cell)
     # cell coordinates; negative ones wrap to huge unsigned values: one test per axis
     u = np.floor(x * iz * (intr.fx / cell) + intr.cx / cell).astype(np.int64)
     v = np.floor(y * iz * (intr.fy / cell) + intr.cy / cell).astype(np.int64)
@@ -109,11 +158,7 @@ def visible_points(points: np.ndarray, normals: np.ndarray, intr: Intrinsics,
     ok &= v.view(np.uint64) < h
     cellid = v * w + u
     cellid *= ok
-    zbuf = np.full(w * h, np.inf)
-    np.minimum.at(zbuf, cellid[ok], z[ok])
-    ok &= (normals * points) @ _ONES3 < 0                        # facing the camera
-    ok &= z <= zbuf.take(cellid) + tolerance
-    return ok
+    return cellid, ok
 
 
 _ONES3 = np.ones(3)

@@ -43,8 +43,12 @@ class TrackerSettings:
     mu: float = 0.03                  # §5.1 has 0.09; with μ normalised per parameter (solver/smd.py)
                                       # 0.03 tracks better here (bench: 8 takes, 15.1 -> 11.4 mm)
     lam: float = 1.0                  # §5.1
+    blowup: float = 10.0              # SMD divergence guard (solver/smd.py; 0 = the paper's form)
     visibility_every: int = 5         # §3.4
     robust: float | None = 0.02       # Huber threshold on residuals, m; None = paper's pure form
+    occlusion: float = 0.02           # m: a model point this far behind the observed surface is
+                                      #   taken as hidden in the data, no pull (0: off); 12 takes:
+                                      #   mean 9.8 -> 5.2 mm (1.2 cm: 11.1, 3 cm: 6.4)
     edge_px: float = 1.5              # no background pull within this many px of the silhouette
     data_points: int = 20             # data -> model pairs per visibility pass (0 = paper's form)
     pool_per_part: int = 60           # candidate surface points per phalanx (3x on the palm)
@@ -111,7 +115,7 @@ class Tracker:
         # not throw the hand off the data
         kw = dict(param_scale=scale, max_step=10.0) if s.optimiser in ("smd", "gd") else dict(param_scale=scale)
         if s.optimiser in ("smd",):
-            kw.update(mu=s.mu, lam=s.lam)
+            kw.update(mu=s.mu, lam=s.lam, blowup=s.blowup)
         if s.optimiser == "apf":
             kw.update(seed=s.seed)
         kw.update(s.optimiser_settings)
@@ -205,7 +209,7 @@ class Tracker:
     def _segment(self, depth, p):
         """(observation of the hand around pose p, the skinning matrices at p (B,3,4))."""
         a = kinematics.skinning_matrices(self.model, p)              # once per pose
-        pts, _ = posed_pool(self.model, p, self.pool, self.scale, a)
+        pts = posed_pool(self.model, p, self.pool, self.scale, a)[0]
         kp = self.keypoints(p, a)
         wrist = kp[0]
         forward = kp[dofs.KEYPOINT_NAMES.index("middle_mcp")] - wrist
@@ -219,7 +223,7 @@ class Tracker:
         return DepthProblem(self.model, self.pool, self.sampler, obs, scale=self.scale,
                             robust=s.robust, visibility_every=s.visibility_every,
                             edge_px=s.edge_px, data_points=s.data_points, seed=s.seed + self.frame,
-                            prior=s.prior, synergy=s.synergy)
+                            prior=s.prior, synergy=s.synergy, occlusion=s.occlusion)
 
     def _convergence(self):
         """Stop rule for a stochastic objective: each step jitters with the sample set, so
@@ -390,7 +394,8 @@ def refine_scale(problem: DepthProblem, p: np.ndarray, scale: float, iterations:
         pts = (t + s * offset).T                                      # (N,3)
         jac[3:] *= s
         jac = np.concatenate([jac, offset[None]], axis=0)             # (27,3,N)
-        r_m, matched, n = residuals(problem.obs, pts[:n_model], problem.edge_px)
+        r_m, matched, n = residuals(problem.obs, pts[:n_model], problem.edge_px,
+                                    problem.occlusion_of(idx[:n_model]))
         r = np.concatenate([r_m, pts[n_model:] - problem.corr_target])
         w = problem._robust_weights(r) * balance
         jn = jac.transpose(2, 1, 0)                                   # (N,3,27)

@@ -54,6 +54,11 @@ class SMD:
                    run of aligned noisy gradients; lo stops underflow, which would make
                    g^c = Δp / a divide by zero.
       patience:    consecutive small steps needed for convergence (StepMonitor).
+      blowup:      divergence guard (0 = off, the paper's form): an iteration whose E exceeds
+                   `blowup` times the lowest E of the call so far goes back to that iterate,
+                   with step sizes quartered and v forgotten. On a stochastic objective E
+                   jitters with the sample set by a factor of 2-3, never 10; a step-size
+                   runaway that hits the step cap in a limit cycle shows as E up 100-fold.
       keep_v:      also carry v over between calls. Default False: a new call is a new
                    frame, v describes how the *previous* frame's p depended on a.
 
@@ -63,7 +68,8 @@ class SMD:
     def __init__(self, mu: float = 0.09, lam: float = 1.0, eta0: float = 1.0,
                  param_scale=None, n_init: int = 3, g_floor: float = 1e-3,
                  max_step: float = 100.0, a_range=(1e-10, 1e6), patience: int = 3,
-                 keep_v: bool = False, max_failures: int = 10, normalize_mu: bool = True):
+                 keep_v: bool = False, max_failures: int = 10, normalize_mu: bool = True,
+                 blowup: float = 0.0):
         if mu < 0 or not (0.0 <= lam <= 1.0):
             raise ValueError("need mu >= 0 and 0 <= lam <= 1")
         self.mu, self.lam, self.eta0 = float(mu), float(lam), float(eta0)
@@ -76,6 +82,7 @@ class SMD:
         self.keep_v = keep_v
         self.normalize_mu = bool(normalize_mu)
         self.max_failures = int(max_failures)
+        self.blowup = float(blowup)
         self.reset()
 
     # -- state ---------------------------------------------------------------------------
@@ -145,6 +152,7 @@ class SMD:
         p_prev, converged, message, it = None, False, "max_iter reached", 0
 
         a_ref = None                    # the a_0 that mu, a_lo, a_hi and cap were derived from
+        best = (math.inf, p)            # (lowest E, its p): the blow-up guard's fallback
         while it < max_iter:
             problem.resample(it)
             # (1) + (6): g_i and H v_i from one Jacobian at p_i.
@@ -167,6 +175,16 @@ class SMD:
                 it += 1
                 continue
             failures = 0
+            if self.blowup:
+                if E < best[0]:
+                    best = (E, p)
+                elif E > self.blowup * best[0] and self.a is not None and not self.warming_up:
+                    # diverging: back to the best iterate with shorter steps
+                    p, v = best[1], np.zeros(n)
+                    self.a = np.maximum(self.a * 0.25, self.a_range[0] * self.a_ref)
+                    history.append(float(E))
+                    it += 1
+                    continue
             history.append(float(E))
             if callback is not None and callback(it, p.copy(), float(E)):
                 message = "stopped by callback"

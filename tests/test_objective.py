@@ -99,3 +99,23 @@ def test_frozen_parameters_get_no_gradient(frame):
     prob.active = np.arange(26) < 6
     _, g, hv = prob.evaluate(p + 0.01, np.ones(26))
     assert np.all(g[6:] == 0) and np.all(hv[6:] == 0) and np.any(g[:6] != 0)
+
+
+def test_points_far_behind_the_observed_surface_count_as_hidden(frame):
+    """A model point well behind the data (hidden there by something nearer) is not pulled
+    with `occlusion`; one in front of it, or only slightly behind, still is."""
+    model, intr, p, depth = frame
+    obs = make_observation(depth, depth > 0, intr)
+    v, u = np.argwhere(depth > 0)[len(np.argwhere(depth > 0)) // 2]
+    ray = np.array([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, 1.0])
+    pts = ray * (depth[v, u] + np.array([[-0.01], [0.005], [0.04]]))   # in front, behind 5 mm, 4 cm
+    r_plain, _, _ = residuals(obs, pts)
+    r, matched, n = residuals(obs, pts, occlusion=0.02)
+    assert matched.all()
+    assert np.abs(r_plain).max(1).min() > 1e-3                 # all three pulled without it
+    assert np.allclose(r[:2], r_plain[:2]) and np.all(r[2] == 0) and np.all(n[2] == 0)
+    prob, _ = make_problem(frame, occlusion=0.02)
+    palm = prob.pool.part == dofs.BONE_INDEX["palm"]
+    thresholds = prob.occlusion_of(np.arange(len(palm)))
+    assert np.all(np.isinf(thresholds[palm])) and np.all(thresholds[~palm] == 0.02)
+    assert make_problem(frame)[0].occlusion_of(np.arange(3)) is None

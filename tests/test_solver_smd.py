@@ -221,3 +221,40 @@ def test_nonfinite_objective_is_survived():
     P = LeastSquaresProblem(res, lambda p: np.eye(1), 1)
     r = SMD(eta0=3.0).minimize(P, [0.0], max_iter=50)
     assert np.all(np.isfinite(r.p)) and r.p[0] <= 2.0
+
+
+class _OneBadSample:
+    """E = ½|p|² (n = 6), except that one iteration's sample set (iteration `bad`) gives
+    a huge gradient pointing the wrong way, as a degenerate sample set can in tracking."""
+    n_params = 6
+
+    def __init__(self, bad: int = 12):
+        self.bad, self.iteration = bad, 0
+
+    def resample(self, iteration):
+        self.iteration = iteration
+
+    def evaluate(self, p, v=None):
+        g = p.copy() if self.iteration != self.bad else -1e3 * np.ones(6)
+        return 0.5 * float(p @ p), g, None if v is None else v.copy()
+
+    def values(self, P):
+        P = np.atleast_2d(P)
+        return 0.5 * np.einsum("ij,ij->i", P, P)
+
+    def constrain(self, p):
+        return p
+
+
+@pytest.mark.parametrize("blowup", [0.0, 10.0])
+def test_blowup_guard_returns_to_the_best_iterate(blowup):
+    seen = []
+    opt = SMD(max_step=1.0, param_scale=1.0, blowup=blowup)
+    opt.minimize(_OneBadSample(), np.full(6, 0.5), max_iter=30,
+                 callback=lambda i, p, E: seen.append(E) and None)
+    before = min(seen[:12])
+    jumped = max(seen[12:]) > 10 * before
+    # without the guard the bad step's landing point is an iterate; with it, never
+    assert jumped == (blowup == 0.0)
+    if blowup:
+        assert seen[-1] < before            # and it goes on descending from there

@@ -119,14 +119,14 @@ def test_visibility_hides_the_back_and_occluded_points():
     intr = Intrinsics.default(320, 240)
     p = np.zeros(26)
     p[2] = 0.5
-    pts, nrm = posed_pool(model, p, pool)
-    vis = visible_points(pts, nrm, intr)
+    pts, nrm, occ = posed_pool(model, p, pool)
+    vis = visible_points(pts, nrm, occ, intr)
     facing = np.einsum("pi,pi->p", nrm, pts) < 0
     assert not np.any(vis & ~facing)
     assert 0.3 < vis.mean() < 0.7                       # roughly the front half
     p[dofs.PARAM_INDEX["palm_ry"]] = np.pi              # turned round: the palm is hidden
-    pts2, nrm2 = posed_pool(model, p, pool)
-    vis2 = visible_points(pts2, nrm2, intr)
+    pts2, nrm2, occ2 = posed_pool(model, p, pool)
+    vis2 = visible_points(pts2, nrm2, occ2, intr)
     volar = pool.normals @ (model.canonical.T @ np.array([0, 0, -1.0])) > 0.7
     assert vis[volar].mean() > 0.8 and vis2[volar].mean() < 0.1
 
@@ -136,7 +136,7 @@ def test_segmentation_cuts_the_forearm_at_the_wrist():
     intr = Intrinsics.default(320, 240)
     p = synth.motion_params("grasp", 1)[0]
     depth = synth.render_frame(model, p, intr, forearm=True, wall_z=0.9)
-    pts, _ = posed_pool(model, p, make_pool(model, 40))
+    pts = posed_pool(model, p, make_pool(model, 40))[0]
     kp = kinematics.keypoints(model, p)
     fwd = kp[9] - kp[0]
     fwd /= np.linalg.norm(fwd)
@@ -161,3 +161,24 @@ def test_blob_initialisation_finds_the_palm(grasp_take):
     hyps = init.hypotheses(model, est)
     best = min(np.linalg.norm(kinematics.keypoints(model, h) - kp, axis=1).mean() for h in hyps)
     assert best < 0.04
+
+
+def test_visibility_matches_the_rendered_mesh_for_curled_fingers():
+    """Back of the hand to the camera, fingers curled away: the inside of the curl is hidden
+    behind the knuckles. Against the z-buffered mesh, few pool points may be called visible
+    that are not (the sparse pool alone let them through its gaps)."""
+    from smd_handcap import raster
+    model = default_hand()
+    pool = make_pool(model, 60)
+    intr = Intrinsics.default(320, 240)
+    p = synth.motion_params("behind", 40)[31]                       # fingers most curled
+    pts, nrm, occ = posed_pool(model, p, pool)
+    vis = visible_points(pts, nrm, occ, intr)
+    mesh = raster.render_depth(kinematics.skin(model, p), model.triangles, intr)
+    uv = np.rint(intr.project(pts)).astype(int)
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] < 320) & (uv[:, 1] >= 0) & (uv[:, 1] < 240)
+    front = mesh[np.clip(uv[:, 1], 0, 239), np.clip(uv[:, 0], 0, 319)]
+    hidden = inside & (front > 0) & (pts[:, 2] > front + 0.01)      # 1 cm behind the mesh
+    assert hidden.sum() > 100
+    assert (vis & hidden).sum() <= 0.02 * hidden.sum()
+    assert vis.sum() > 0.15 * len(vis)                               # and the front is seen
