@@ -106,6 +106,9 @@ class _Plan:
         self.levels = [np.flatnonzero(depth == d) for d in range(1, depth.max() + 1)]
         # single-pose fast path (one frame's iterations): per-level constants, skew matrices
         self.level_parent = [self.parent[lv] for lv in self.levels]
+        # the same as slices where evenly spaced (every mapped hand: 5 chains of 3 bones):
+        # basic slicing is a view, fancy indexing a copy
+        self.level_slices = [(_as_slice(lv), _as_slice(pa)) for lv, pa in zip(self.levels, self.level_parent)]
         self.rest_local_pair = np.repeat(self.rest_local[:, None], 2, axis=1)   # (B,2,4,4)
         self.rest_local_rot = self.rest_local[:, :3, :3].copy()
         joint_skew = skew(model.joint_axis)                            # (K,3,3)
@@ -145,6 +148,17 @@ def plan(model: HandModel) -> _Plan:
     if p is None:
         p = _plans[model] = _Plan(model)
     return p
+
+
+def _as_slice(idx: np.ndarray):
+    """`idx` (n,) int as a slice if it is an arithmetic progression, else itself; one
+    repeated index becomes a length-1 slice (it broadcasts)."""
+    if len(idx) and np.all(idx == idx[0]):
+        return slice(int(idx[0]), int(idx[0]) + 1)
+    step = idx[1] - idx[0] if len(idx) > 1 else 1
+    if step > 0 and np.all(np.diff(idx) == step):
+        return slice(int(idx[0]), int(idx[-1]) + 1, int(step))
+    return idx
 
 
 def root_transform(model: HandModel, params: np.ndarray) -> np.ndarray:
@@ -230,7 +244,7 @@ def _forward_single(model: HandModel, p: np.ndarray):
     step[:, 1, :3, :3] = pl.rest_local_rot @ (pre1 @ slot[:, 2])
     posed = np.empty((model.n_bones, 2, 4, 4))                      # [:, 0] frames, [:, 1] g
     posed[0] = palm @ pl.palm_rest                  # = root_transform · rest of the palm
-    for bones, parents in zip(pl.levels, pl.level_parent):
+    for bones, parents in pl.level_slices:
         posed[bones] = posed[parents, 1][:, None] @ step[bones]
     prefix = np.empty_like(slot)
     prefix[:, 0] = _I3

@@ -91,30 +91,16 @@ def residuals_t(obs: Observation, x: np.ndarray, edge_px: float = 0.0, occlusion
     matched = (u > -0.5) & (u < w - 0.5) & (v > -0.5) & (v < h - 0.5)
     uc = np.minimum(np.maximum(u, 0.0), w - 1.001)
     vc = np.minimum(np.maximum(v, 0.0), h - 1.001)
-    u0 = uc.astype(np.int64)                                    # floor: uc >= 0
-    v0 = vc.astype(np.int64)
     nearest = np.rint(vc).astype(np.int64)
     nearest *= w
     nearest += np.rint(uc).astype(np.int64)
     matched &= obs.valid_flat.take(nearest)
-    # bilinear read of the (extended) surface point + normal: one take of 4 neighbours
-    i00 = v0 * w
-    i00 += u0
-    q = obs.surface_t.take(i00[..., None, :] + obs.quad, axis=-1)         # (6,...,4,N)
-    fu = uc - u0
-    fv = vc - v0
-    top = q[:, ..., 1, :] - q[:, ..., 0, :]
-    top *= fu
-    top += q[:, ..., 0, :]
-    bottom = q[:, ..., 3, :] - q[:, ..., 2, :]
-    bottom *= fu
-    bottom += q[:, ..., 2, :]
-    bottom -= top
-    bottom *= fv
-    top += bottom
-    sn = top if top.ndim == 2 else np.moveaxis(top, 0, -2)               # (...,6,N)
+    # the tangent plane of the pixel the point falls on (its surface point and unit normal;
+    # a bilinear blend of 4 pixels cost 20 more calls and tracked no better)
+    sn = obs.surface_t.take(nearest, axis=-1)                            # (6,...,N)
+    if sn.ndim > 2:
+        sn = np.moveaxis(sn, 0, -2)                                      # (...,6,N)
     n = sn[..., 3:, :]
-    n = n / np.sqrt(np.maximum(np.add.reduce(n * n, -2, keepdims=True), 1e-24))
     offset = np.add.reduce(n * (x - sn[..., :3, :]), -2, keepdims=True)   # > 0: in front
     if occlusion is not None:                   # a float m, or (N,) m per point
         n *= offset >= -occlusion
@@ -309,10 +295,10 @@ class DepthProblem:
         if len(pixels) == 0 or len(cand) == 0:
             self._set_pairs(np.zeros(0, dtype=np.int64), np.zeros((0, 3)))
             return
-        pick = pixels[self.rng.integers(0, len(pixels), self.data_points)]
+        pick = pixels.take((self.rng.random(self.data_points) * len(pixels)).astype(np.int64))
         target = self.obs.surface_t[:3].take(pick, axis=1).T                  # (M,3)
         c = pts[cand]
-        d2 = np.sum(c * c, 1)[None, :] - 2.0 * target @ c.T         # + |target|², same per row
+        d2 = np.einsum("ij,ij->i", c, c)[None, :] - 2.0 * target @ c.T    # + |target|², same per row
         self._set_pairs(cand[np.argmin(d2, axis=1)], target)
 
     def gn_diagonal(self, p: np.ndarray) -> np.ndarray:

@@ -137,28 +137,26 @@ def visible_points(points: np.ndarray, normals: np.ndarray, occluders: np.ndarra
     itself: a cell that no front point happens to fall in would show what is behind it,
     e.g. the inside of a curled finger, which then pulls hard on the pose."""
     w, h = -(-intr.width // cell), -(-intr.height // cell)
-    zbuf = np.full(w * h, np.inf)
-    cellid, ok = _cells(occluders, intr, cell, w, h)
-    np.minimum.at(zbuf, cellid[ok], occluders[ok, 2])
-    cellid, ok = _cells(points, intr, cell, w, h)
-    ok &= (normals * points) @ _ONES3 < 0                        # facing the camera
-    ok &= points[:, 2] <= zbuf.take(cellid) + tolerance
-    return ok
-
-
-def _cells(points, intr: Intrinsics, cell: int, w: int, h: int):
-    """(cell index (N,) int, in the image and in front of the camera (N,) bool)."""
-    x, y, z = points.T
+    n = len(points)
+    both = np.concatenate([points, occluders]).T                     # (3,P+Q): contiguous rows
+    x, y, z = both
     ok = z > 1e-3
     iz = 1.0 / np.maximum(z, 1e-3)
-    # cell coordinates; negative ones wrap to huge unsigned values: one test per axis
-    u = np.floor(x * iz * (intr.fx / cell) + intr.cx / cell).astype(np.int64)
-    v = np.floor(y * iz * (intr.fy / cell) + intr.cy / cell).astype(np.int64)
+    # cell coordinates (truncated: the half cell left of / above the image counts as its
+    # first one); negative ones wrap to huge unsigned values: one test per axis
+    u = (x * iz * (intr.fx / cell) + intr.cx / cell).astype(np.int64)   # >= 0: floor
+    v = (y * iz * (intr.fy / cell) + intr.cy / cell).astype(np.int64)
     ok &= u.view(np.uint64) < w
     ok &= v.view(np.uint64) < h
     cellid = v * w + u
     cellid *= ok
-    return cellid, ok
+    zbuf = np.full(w * h, np.inf)
+    occ_ok = ok[n:]
+    np.minimum.at(zbuf, cellid[n:][occ_ok], z[n:][occ_ok])
+    seen = ok[:n]
+    seen &= (normals * points) @ _ONES3 < 0                        # facing the camera
+    seen &= z[:n] <= zbuf.take(cellid[:n]) + tolerance
+    return seen
 
 
 _ONES3 = np.ones(3)
