@@ -21,7 +21,12 @@ Options beyond the paper (the paper's pure form: `robust=None, data_points=0, ed
 - `prior` m²/rad²: a finger's flexion is pulled towards the mean of its neighbours'
   (the long fingers move together), weakly while the finger is seen and `hidden_gain`
   times more while the visibility pass finds it hidden, so an occluded finger follows its
-  neighbours instead of staying wherever it was lost.
+  neighbours instead of staying wherever it was lost; `synergy` m²/rad²: the distal joint
+  of each digit follows its proximal one (PIP ~ MCP, thumb IP ~ MCP), with the same gain;
+- `occlusion` m: a finger point lying more than this behind the observed surface is taken
+  as hidden there (by something the model's own visibility missed) and not pulled;
+- `crossing` m²/rad²: a one-sided cost on adjacent fingers abducted past each other
+  (beyond `CROSSING_SLACK`), which a real hand cannot do.
 """
 from __future__ import annotations
 
@@ -62,6 +67,21 @@ def _synergy_rows():
 
 
 _PRIOR_ROWS = np.concatenate([_prior_rows(), _synergy_rows()])
+
+
+def _crossing_rows():
+    """(3,26) rows abd_f − abd_next for adjacent long fingers (index->middle, ...): > 0 when
+    a finger has swung past its neighbour on the little-finger side (abduction > 0 spreads
+    towards the little finger), which a real hand cannot do."""
+    rows = np.zeros((len(dofs.FINGERS) - 1, dofs.N_PARAMS))
+    for i, (f, nxt) in enumerate(zip(dofs.FINGERS, dofs.FINGERS[1:])):
+        rows[i, dofs.PARAM_INDEX[f"{f}_mcp_abd"]] = 1.0
+        rows[i, dofs.PARAM_INDEX[f"{nxt}_mcp_abd"]] = -1.0
+    return rows
+
+
+_CROSSING_ROWS = _crossing_rows()
+CROSSING_SLACK = np.deg2rad(3.0)      # rad: fingers may overlap this much before it costs
 _XY_ONLY = np.array([[1.0], [1.0], [0.0]])      # H_E of a background point: x and y only
 def residuals(obs: Observation, x: np.ndarray, edge_px: float = 0.0, occlusion=None):
     """Residuals r (...,N,3) m, a flag (...,N) 'matched depth' and the observed unit normals
@@ -127,7 +147,8 @@ class DepthProblem:
                  *, scale: float = 1.0, robust: float | None = 0.02,
                  visibility_every: int = 5, edge_px: float = 1.5, data_points: int = 0,
                  data_weight: float = 1.0, seed: int = 0, prior: float = 0.0,
-                 hidden_gain: float = 30.0, synergy: float = 0.0, occlusion: float = 0.0):
+                 hidden_gain: float = 30.0, synergy: float = 0.0, occlusion: float = 0.0,
+                 crossing: float = 0.0):
         self.model, self.pool, self.sampler, self.obs = model, pool, sampler, obs
         self.scale = scale
         self.n_params = dofs.N_PARAMS
@@ -149,6 +170,7 @@ class DepthProblem:
         self.prior = prior
         self.hidden_gain = hidden_gain
         self.synergy = synergy
+        self.crossing = crossing
         self._set_prior_weight(self._row_weights(np.zeros(len(dofs.DIGITS), bool)))
         self._set_pairs(np.zeros(0, dtype=np.int64), np.zeros((0, 3)))   # none until visibility
         self._data_pixels = np.flatnonzero(obs.valid_flat)      # hand pixels, flat indices
@@ -207,6 +229,14 @@ class DepthProblem:
             g += qp
             if hv is not None:
                 hv += self._prior_q @ v
+        if self.crossing:
+            d = _CROSSING_ROWS @ p - CROSSING_SLACK
+            if np.any(d > 0):
+                d = np.maximum(d, 0.0)
+                value += 0.5 * self.crossing * float(d @ d)
+                g += self.crossing * (d @ _CROSSING_ROWS)
+                if hv is not None:
+                    hv += self.crossing * (((_CROSSING_ROWS @ v) * (d > 0)) @ _CROSSING_ROWS)
         if self.active is not None:        # frozen parameters: no gradient, no curvature
             g = np.where(self.active, g, 0.0)
             if hv is not None:
@@ -231,6 +261,9 @@ class DepthProblem:
         if self.prior or self.synergy:
             rp = pose @ _PRIOR_ROWS.T                        # (M,R)
             out = out + 0.5 * np.sum(self.prior_weight * rp * rp, -1)
+        if self.crossing:
+            d = np.maximum(pose @ _CROSSING_ROWS.T - CROSSING_SLACK, 0.0)   # (M,3)
+            out = out + 0.5 * self.crossing * np.sum(d * d, -1)
         return out
 
     # -- helpers ---------------------------------------------------------------------------
@@ -322,7 +355,7 @@ class DepthProblem:
         diag = n_iter * per_point
         if self.prior or self.synergy:
             diag = diag + np.sum(self.prior_weight[:, None] * _PRIOR_ROWS ** 2, 0)
-        return diag
+        return diag + self.crossing * np.sum(_CROSSING_ROWS ** 2, 0)
 
     def fit_report(self, p: np.ndarray) -> "FitReport":
         """How well the pose explains the frame, both ways (model -> data, data -> model)."""

@@ -57,6 +57,8 @@ class TrackerSettings:
                                       #   12-take set: mean 10.7 -> 10.6 mm, median 7.1 -> 4.9,
                                       #   frames < 20 mm 59 -> 73 % (the synthetic motions all
                                       #   flex PIP with MCP: the benchmark flatters it)
+    crossing: float = 1e-2            # adjacent fingers swung past each other, m²/rad² (0 = off);
+                                      #   12 takes: fast 5-9 -> 4-6 mm, frames < 20 mm 28-83 -> 92-99 %
     wrist_margin: float = 0.0075      # hand pixels kept behind the predicted wrist plane, m
     prediction: float = 0.5           # damping of the constant-velocity prediction
     calibrate_frames: int = 20        # frames whose votes fix the hand scale (0: off)
@@ -223,7 +225,8 @@ class Tracker:
         return DepthProblem(self.model, self.pool, self.sampler, obs, scale=self.scale,
                             robust=s.robust, visibility_every=s.visibility_every,
                             edge_px=s.edge_px, data_points=s.data_points, seed=s.seed + self.frame,
-                            prior=s.prior, synergy=s.synergy, occlusion=s.occlusion)
+                            prior=s.prior, synergy=s.synergy, occlusion=s.occlusion,
+                            crossing=s.crossing)
 
     def _convergence(self):
         """Stop rule for a stochastic objective: each step jitters with the sample set, so

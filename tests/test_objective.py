@@ -119,3 +119,26 @@ def test_points_far_behind_the_observed_surface_count_as_hidden(frame):
     thresholds = prob.occlusion_of(np.arange(len(palm)))
     assert np.all(np.isinf(thresholds[palm])) and np.all(thresholds[~palm] == 0.02)
     assert make_problem(frame)[0].occlusion_of(np.arange(3)) is None
+
+
+def test_crossing_fingers_cost_and_are_pushed_apart(frame):
+    """Adjacent fingers swung past each other (middle abducted beyond the ring) add a
+    one-sided cost whose gradient spreads them back; side by side they cost nothing."""
+    prob, p = make_problem(frame, crossing=1e-2, data_points=0)
+    plain, _ = make_problem(frame, data_points=0)
+    for pr in (prob, plain):
+        pr.update_visibility(p)
+        pr.resample(1)
+        pr.rng = np.random.default_rng(0)
+    q = p.copy()
+    mid, ring = dofs.PARAM_INDEX["middle_mcp_abd"], dofs.PARAM_INDEX["ring_mcp_abd"]
+    q[mid], q[ring] = np.deg2rad(12), 0.0
+    e, g, hv = prob.evaluate(q, np.eye(26)[mid])
+    e0, g0, hv0 = plain.evaluate(q, np.eye(26)[mid])
+    excess = np.deg2rad(12) - np.deg2rad(3)
+    assert e - e0 == pytest.approx(0.5 * 1e-2 * excess ** 2, rel=1e-9)
+    assert g[mid] - g0[mid] == pytest.approx(1e-2 * excess) and g[ring] - g0[ring] == pytest.approx(-1e-2 * excess)
+    assert hv[mid] - hv0[mid] == pytest.approx(1e-2)
+    assert prob.values(q[None])[0] - plain.values(q[None])[0] == pytest.approx(e - e0, rel=1e-9)
+    q[mid] = q[ring] = 0.0
+    assert prob.values(q[None])[0] == pytest.approx(plain.values(q[None])[0], rel=1e-12)
