@@ -121,6 +121,12 @@ def recovery_hypotheses(p: np.ndarray) -> list[np.ndarray]:
     return [np.array(p, float), closed(p), dofs.constrain(open_)]
 
 
+def palm_faces_camera(model: HandModel, p: np.ndarray) -> bool:
+    """Whether the volar side of the palm at params `p (26,)` faces the camera."""
+    rot = kinematics.palm_rotation(p[dofs.ROTATION]) @ model.canonical
+    return bool((rot @ palm_normal(model.keypoint_rest, model.side))[2] < 0)
+
+
 def hypotheses(model: HandModel, est: BlobEstimate, scale: float = 1.0,
                closed_too: bool = True) -> list[np.ndarray]:
     """Starting params (26,) on the blob: palm towards the camera or the back of the hand

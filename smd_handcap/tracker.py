@@ -358,11 +358,15 @@ class Tracker:
         if not scored:
             self._calibration_paused = False
             return None, 0, None
-        # the two best get a long solve (hand size still fixed: a pose that is not yet
-        # right would shrink the hand), the better one is kept
+        # the best with the palm towards the camera and the best with its back towards it
+        # get a long solve (hand size still fixed: a pose that is not yet right would
+        # shrink the hand), the better one is kept. Palm-only fits with open fingers do not
+        # tell the two sides apart (a half-closed hand fits either way): the fingers do.
         scored.sort(key=lambda t: t[0])
+        finalists = [next((sp for sp in scored if init.palm_faces_camera(self.model, sp[1]) == side), None)
+                     for side in (True, False)]
         best = None
-        for _, p0 in scored[:2]:
+        for _, p0 in [f for f in finalists if f is not None]:
             self.opt.reset()
             p, iters, problem = self._solve(depth, p0, 2 * self.settings.init_iterations, obs)
             score = problem.fit_report(p).badness

@@ -182,3 +182,12 @@ def test_visibility_matches_the_rendered_mesh_for_curled_fingers():
     assert hidden.sum() > 100
     assert (vis & hidden).sum() <= 0.02 * hidden.sum()
     assert vis.sum() > 0.15 * len(vis)                               # and the front is seen
+
+
+def test_palm_side_of_a_pose():
+    model = default_hand()
+    p = np.zeros(26)
+    p[2] = 0.45
+    assert init.palm_faces_camera(model, p)                 # rest pose: palm to the camera
+    p[dofs.PARAM_INDEX["palm_ry"]] = np.pi
+    assert not init.palm_faces_camera(model, p)
