@@ -22,7 +22,7 @@ Options beyond the paper (the paper's pure form: `robust=None, data_points=0, ed
   (the long fingers move together), weakly while the finger is seen and `hidden_gain`
   times more while the visibility pass finds it hidden, so an occluded finger follows its
   neighbours instead of staying wherever it was lost; `synergy` m²/rad²: the distal joint
-  of each digit follows its proximal one (PIP ~ MCP, thumb IP ~ MCP), with the same gain;
+  of each digit follows its proximal one (PIP ~ 1.2 MCP, thumb IP ~ MCP), with the same gain;
 - `occlusion` m: a finger point lying more than this behind the observed surface is taken
   as hidden there (by something the model's own visibility missed) and not pulled;
 - `crossing` m²/rad²: a one-sided cost on adjacent fingers abducted past each other
@@ -54,15 +54,20 @@ def _prior_rows():
     return np.array(rows)
 
 
+PIP_PER_MCP = 1.2      # a curling finger's PIP leads its MCP (power grasps: MCP ~60°, PIP
+                       #   ~80°); 12 takes x 2 seeds: behind 7.8 -> 7.2 mm, tap 2.0 -> 2.5,
+                       #   all 5.0 -> 4.9 (the synthetic motions use 0.9-1.2)
+
+
 def _synergy_rows():
-    """(5,26) rows r = θ_distal − θ_proximal per digit (thumb IP − MCP, then PIP − MCP of
-    each long finger): the two flex together in grasps, and without this a digit seen
-    end-on trades one joint for the other (a thumb with MCP 0° and IP 90°)."""
+    """(5,26) rows r = θ_distal − k θ_proximal per digit (thumb IP − MCP, then PIP −
+    PIP_PER_MCP · MCP of each long finger): the two flex together in grasps, and without
+    this a digit seen end-on trades one joint for the other (a thumb with MCP 0°, IP 90°)."""
     rows = np.zeros((len(dofs.DIGITS), dofs.N_PARAMS))
     for i, d in enumerate(dofs.DIGITS):
-        distal, proximal = ("ip_flex", "mcp_flex") if d == "thumb" else ("pip_flex", "mcp_flex")
+        distal, ratio = ("ip_flex", 1.0) if d == "thumb" else ("pip_flex", PIP_PER_MCP)
         rows[i, dofs.PARAM_INDEX[f"{d}_{distal}"]] = 1.0
-        rows[i, dofs.PARAM_INDEX[f"{d}_{proximal}"]] = -1.0
+        rows[i, dofs.PARAM_INDEX[f"{d}_mcp_flex"]] = -ratio
     return rows
 
 
