@@ -46,7 +46,6 @@ def skew(a: np.ndarray) -> np.ndarray:
 
 _I3 = np.eye(3)
 _I9 = np.eye(3).reshape(9)
-_I3_COLUMNS = np.eye(3)[:, :, None]     # the palm translations' Jacobian columns
 
 
 def palm_rotation(r: np.ndarray) -> np.ndarray:
@@ -136,7 +135,10 @@ class _Plan:
         cd = self.coupling_t[:, None, :] * self.joint_desc.T[None, :, :]        # (20,B,K)
         self.pair_param, self.pair_bone = np.nonzero(np.any(cd != 0, axis=-1))
         self.pair_cd = np.ascontiguousarray(cd[self.pair_param, self.pair_bone])  # (Q,K)
-        self.pair_row = self.pair_param + 4           # row block in jacobian_rows' layout
+        self.pair_row = self.pair_param + 7           # row block in jacobian_rows' layout
+        # the palm translations' blocks: d x / d t_i = e_i, as Σ_b w_b = 1 (the w slots)
+        self.translation_rows = np.zeros((3, 3, b, 4))
+        self.translation_rows[[0, 1, 2], [0, 1, 2], :, 3] = 1.0
         self.kp_rest_h = np.concatenate([model.keypoint_rest, np.ones((len(model.keypoint_rest), 1))], 1)
 
 
@@ -312,21 +314,18 @@ def skin_packed_jacobian_t(model: HandModel, params: np.ndarray, packed: np.ndar
 
     For elemental joint k with world axis a_k through o_k, a point's derivative is
     a_k × Σ_b w_b [b below k] (A_b x − o_k); palm rotations act on every bone (axes through
-    the wrist t); the palm translations are identity columns (Σ_b w_b = 1); DIP's column is
-    added to PIP's with factor 2/3. All but the translations are linear in the packed
-    w_nb (x_n, 1), so x and the Jacobian are one (72,4B) matrix, built from the pose
+    the wrist t); the palm translations are identity columns (Σ_b w_b = 1, so they are rows
+    on the w slots); DIP's column is added to PIP's with factor 2/3. All are linear in the
+    packed w_nb (x_n, 1), so x and the Jacobian are one (81,4B) matrix, built from the pose
     alone, times `packed`: few NumPy calls per iteration, whatever the point count."""
     return apply_rows(jacobian_rows(model, np.asarray(params, float)), packed)
 
 
 def apply_rows(rows: np.ndarray, packed: np.ndarray):
-    """(x (3,N), jac (26,3,N)) from `jacobian_rows (72,4B)` and `packed (4B,N)` points."""
-    out = rows @ packed                                              # (72,N)
-    n = packed.shape[1]
-    jac = np.empty((dofs.N_PARAMS, 3, n))
-    jac[:3] = _I3_COLUMNS
-    jac[3:] = out[3:].reshape(dofs.N_PARAMS - 3, 3, n)
-    return out[:3], jac
+    """(x (3,N), jac (26,3,N)) from `jacobian_rows (81,4B)` and `packed (4B,N)` points:
+    one product, both results views of it."""
+    out = rows @ packed                                              # (81,N)
+    return out[:3], out[3:].reshape(dofs.N_PARAMS, 3, packed.shape[1])
 
 
 def skinning_from_rows(rows: np.ndarray) -> np.ndarray:
@@ -335,8 +334,8 @@ def skinning_from_rows(rows: np.ndarray) -> np.ndarray:
 
 
 def jacobian_rows(model: HandModel, params: np.ndarray) -> np.ndarray:
-    """(72,4B) rows for packed points: 0..2 skin them (eq. 1), then 3 rows per parameter
-    from the palm rotations on (see `skin_packed_jacobian_t`)."""
+    """(81,4B) rows for packed points: 0..2 skin them (eq. 1), then 3 rows per parameter
+    (see `skin_packed_jacobian_t`)."""
     pl = plan(model)
     b = model.n_bones
     g, frames, prefix = _forward_single(model, params)
@@ -347,15 +346,16 @@ def jacobian_rows(model: HandModel, params: np.ndarray) -> np.ndarray:
     # Σ_k C_pk D_kb [a_k]× (A_b − o_k e4ᵀ) for the (param, bone) pairs q of one finger
     f_q = (pl.pair_cd @ skew_k.reshape(-1, 9)).reshape(-1, 3, 3) @ a[pl.pair_bone]   # (Q,3,4)
     f_q[:, :, 3] -= pl.pair_cd @ (skew_k @ frames[model.joint_bone, :3, 3:])[:, :, 0]
-    out = np.zeros((dofs.N_PARAMS - 2, 3, b, 4))
+    out = np.zeros((dofs.N_PARAMS + 1, 3, b, 4))
     out[0] = a.transpose(1, 0, 2)
+    out[1:4] = pl.translation_rows
     # palm rotations r: [ω_r]× (A_b x − t) on every bone = [ω_r]× A_b, less ω_r × t on w
     skew_r = (palm_axes(params[3:6]) @ _SKEW).reshape(9, 3)          # rows (r, i)
     palm = skew_r @ out[0].reshape(3, 4 * b)                          # (9,4B)
     palm[:, 3::4] -= (skew_r @ params[:3])[:, None]
-    out[1:4] = palm.reshape(3, 3, b, 4)
+    out[4:7] = palm.reshape(3, 3, b, 4)
     out[pl.pair_row, :, pl.pair_bone, :] = f_q
-    return out.reshape(3 * (dofs.N_PARAMS - 2), 4 * b)
+    return out.reshape(3 * (dofs.N_PARAMS + 1), 4 * b)
 
 
 def keypoints_with_jacobian(model: HandModel, params: np.ndarray):
