@@ -247,14 +247,17 @@ class Tracker:
         return callback
 
     def _calibrate(self, problem, p) -> None:
-        """Hand size: a deterministic Gauss-Newton refinement of pose and scale together on
-        every visible model point and the data pairs (the stochastic 45-point objective is
-        too noisy to separate size from pose). Only a clearly tracked frame votes; the
-        scale is the median of the votes."""
+        """Hand size: a search over the scale at the tracked pose (`scale_search`), the pose
+        refined at that size (`refine_scale`), a finer search there; deterministic, on every
+        visible model point and hand-pixel pairs (the stochastic 45-point objective is too
+        noisy to separate size from pose). Only a clearly tracked frame votes; the scale is
+        the median of the votes."""
         fit = problem.fit_report(p)
         if not (fit.rms < 0.006 and fit.explained > 0.8):
             return
-        s_new, p_new = refine_scale(problem, p, self.scale)
+        s_new = scale_search(problem, p, self.scale)
+        s_new, p_new = refine_scale(problem, p, s_new)          # the pose follows the new size
+        s_new = scale_search(problem, p_new, s_new, span=0.04, steps=5)
         problem.scale = s_new
         good = problem.fit_report(p_new)
         problem.scale = self.scale
@@ -375,6 +378,44 @@ class Tracker:
         self._calibration_paused = False
         total = len(scored) * (self.settings.init_iterations // 2) + 4 * self.settings.init_iterations
         return best[1], total, best[2]
+
+
+def size_cost(problem: DepthProblem, p: np.ndarray, scale: float) -> float:
+    """How badly a hand of `scale` at pose p explains the frame, both ways: the mean robust
+    squared residual of the visible model points (model -> data) plus that of 300 hand
+    pixels paired with their nearest visible model point (data -> model), m²."""
+    saved = problem.scale, problem.data_points
+    problem.scale, problem.data_points = scale, 300
+    vis = problem.update_visibility(p)
+    problem.scale, problem.data_points = saved
+    idx = np.flatnonzero(vis)
+    if len(idx) == 0 or len(problem.corr_idx) == 0:
+        return np.inf
+    both = np.concatenate([idx, problem.corr_idx])
+    x_t = kinematics.skin_points(problem.model, p, problem.pool.rest[both], problem.pool.weights[both])
+    x = p[:3] + scale * (x_t - p[:3])
+    r, _, _ = residuals(problem.obs, x[:len(idx)], problem.edge_px, problem.occlusion_of(idx))
+    huber = lambda e2: np.where(e2 < problem.robust ** 2, e2, 2 * problem.robust * np.sqrt(e2) - problem.robust ** 2)  # noqa: E731
+    data = x[len(idx):] - problem.corr_target
+    return float(huber(np.einsum("ij,ij->i", r, r)).mean() + huber(np.einsum("ij,ij->i", data, data)).mean())
+
+
+def scale_search(problem: DepthProblem, p: np.ndarray, scale: float, span: float = 0.1,
+                 steps: int = 7) -> float:
+    """The hand scale minimising `size_cost` at pose p over scale · [1 − span, 1 + span]:
+    a grid, then a parabola through the best point and its neighbours. A Gauss-Newton step
+    on the scale barely moves it (the data pairs are made at the starting size, and the
+    point-to-plane residuals slide along the surface); the cost itself has its minimum at
+    the true size (checked at the true pose of 0.9x and 1.1x hands)."""
+    grid = np.clip(scale * np.linspace(1 - span, 1 + span, steps), *SCALE_LIMITS)
+    cost = np.array([size_cost(problem, p, s) for s in grid])
+    i = int(np.argmin(cost))
+    if 0 < i < steps - 1 and np.all(np.isfinite(cost[i - 1:i + 2])):
+        c0, c1, c2 = cost[i - 1:i + 2]
+        curv = c0 - 2 * c1 + c2
+        if curv > 0:
+            return float(np.clip(grid[i] + 0.5 * (c0 - c2) / curv * (grid[1] - grid[0]), grid[i - 1], grid[i + 1]))
+    return float(grid[i])
 
 
 def refine_scale(problem: DepthProblem, p: np.ndarray, scale: float, iterations: int = 4):

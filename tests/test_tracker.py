@@ -72,7 +72,7 @@ def test_hand_size_calibration_moves_towards_the_person(tmp_path):
     # start from the true joint angles and wrist, on the model's own (smaller) hand
     res = list(track_take(take, default_hand(), TrackerSettings(calibrate_frames=10),
                           init_params=gt["params"][0]))
-    assert res[-1].scale > 1.02
+    assert res[-1].scale > 1.05
 
 
 def test_every_optimiser_runs_the_same_loop(grasp_take):
@@ -191,3 +191,19 @@ def test_palm_side_of_a_pose():
     assert init.palm_faces_camera(model, p)                 # rest pose: palm to the camera
     p[dofs.PARAM_INDEX["palm_ry"]] = np.pi
     assert not init.palm_faces_camera(model, p)
+
+
+@pytest.mark.parametrize("size", [0.9, 1.1])
+def test_scale_search_finds_the_size_at_the_true_pose(size):
+    """The size cost (both ways) has its minimum at the person's hand size; a search from
+    the model's own size finds it."""
+    from smd_handcap.tracker import scale_search
+    model = default_hand()
+    intr = Intrinsics.default(320, 240)
+    p = synth.motion_params("tap", 1)[0]
+    depth = synth.render_frame(model.scaled(size), p, intr, scale=size)
+    tracker = Tracker(model, intr)
+    obs, _ = tracker._segment(depth, p)
+    problem = tracker._problem(obs)
+    assert scale_search(problem, p, 1.0, span=0.15, steps=7) == pytest.approx(size, abs=0.02)
+    assert problem.scale == 1.0                      # the search leaves the problem as it was
