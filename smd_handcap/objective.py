@@ -26,7 +26,9 @@ Options beyond the paper (the paper's pure form: `robust=None, data_points=0, ed
 - `occlusion` m: a finger point lying more than this behind the observed surface is taken
   as hidden there (by something the model's own visibility missed) and not pulled;
 - `crossing` m²/rad²: a one-sided cost on adjacent fingers abducted past each other
-  (beyond `CROSSING_SLACK`), which a real hand cannot do.
+  (beyond `CROSSING_SLACK`), which a real hand cannot do;
+- `collision`: ½ w Σ pen² for the thumb's phalanges inside the palm (collision.py),
+  linearised at each visibility pass.
 """
 from __future__ import annotations
 
@@ -34,6 +36,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import dofs, kinematics
+from .collision import NEAR, capsules_of
 from .hand_model import HandModel
 from .observation import Observation
 from .sampling import Sampler, SurfacePool, posed_pool, visible_points
@@ -153,7 +156,7 @@ class DepthProblem:
                  visibility_every: int = 5, edge_px: float = 1.5, data_points: int = 0,
                  data_weight: float = 1.0, seed: int = 0, prior: float = 0.0,
                  hidden_gain: float = 30.0, synergy: float = 0.0, occlusion: float = 0.0,
-                 crossing: float = 0.0):
+                 crossing: float = 0.0, collision: float = 0.0):
         self.model, self.pool, self.sampler, self.obs = model, pool, sampler, obs
         self.scale = scale
         self.n_params = dofs.N_PARAMS
@@ -176,6 +179,9 @@ class DepthProblem:
         self.hidden_gain = hidden_gain
         self.synergy = synergy
         self.crossing = crossing
+        self.collision = collision
+        self._capsules = capsules_of(model) if collision else None
+        self._collision = None                         # (p0, pen0, d pen/dp) of the last pass
         self._set_prior_weight(self._row_weights(np.zeros(len(dofs.DIGITS), bool)))
         self._set_pairs(np.zeros(0, dtype=np.int64), np.zeros((0, 3)))   # none until visibility
         self._data_pixels = np.flatnonzero(obs.valid_flat)      # hand pixels, flat indices
@@ -242,6 +248,8 @@ class DepthProblem:
                 g += self.crossing * (d @ _CROSSING_ROWS)
                 if hv is not None:
                     hv += self.crossing * (((_CROSSING_ROWS @ v) * (d > 0)) @ _CROSSING_ROWS)
+        if self._collision is not None:
+            value += self._collision_terms(p, v, g, hv)
         if self.active is not None:        # frozen parameters: no gradient, no curvature
             g = np.where(self.active, g, 0.0)
             if hv is not None:
@@ -269,9 +277,57 @@ class DepthProblem:
         if self.crossing:
             d = np.maximum(pose @ _CROSSING_ROWS.T - CROSSING_SLACK, 0.0)   # (M,3)
             out = out + 0.5 * self.crossing * np.sum(d * d, -1)
+        if self._collision is not None:
+            p0, pen0, grad = self._collision
+            pen = np.maximum(pen0 + (pose - p0) @ grad, 0.0)                # (M,k)
+            out = out + 0.5 * self.collision * np.sum(pen * pen, -1)
         return out
 
     # -- helpers ---------------------------------------------------------------------------
+    def _scaled_skinning(self, p: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
+        """(B,3,4) skinning matrices at p for the hand resized by `scale` about the wrist."""
+        a = kinematics.skinning_matrices(self.model, p) if a is None else a
+        if self.scale != 1.0:
+            a = a * self.scale
+            a[:, :, 3] += (1.0 - self.scale) * p[:3]
+        return a
+
+    def _linearise_collision(self, p: np.ndarray, rows: np.ndarray | None) -> None:
+        """At a visibility pass: the thumb-palm pairs (collision.py) within NEAR of touching, their
+        penetration (k,) m at p and its gradient (26,k); the iterations until the next pass
+        use this linear model (p moves little in 5 iterations; a capsule test per iteration
+        cost more than the rest of the priors together)."""
+        rows = kinematics.jacobian_rows(self.model, p) if rows is None else rows
+        caps = self._capsules
+        a = self._scaled_skinning(p, kinematics.skinning_from_rows(rows))
+        pen, t, diff, dist = caps.penetration(a, self.scale)                  # (S,C) pairs, flattened
+        pen, t, diff, dist = pen.ravel(), t.ravel(), diff.reshape(-1, 3), dist.ravel()
+        near = np.flatnonzero(pen > -NEAR)
+        if len(near) == 0:
+            self._collision = None
+            return
+        k = len(near)
+        _, jac = kinematics.apply_rows(rows, caps.packed_pairs(near, t[near]))
+        if self.scale != 1.0:
+            jac[3:] *= self.scale
+        n = diff[near] / np.maximum(dist[near], 1e-9)[:, None]                # (k,3) capsule -> sphere
+        grad = -np.einsum("pik,ki->pk", jac[:, :, :k] - jac[:, :, k:], n)    # d pen / dp (26,k)
+        self._collision = (p.copy(), pen[near], grad)
+
+    def _collision_terms(self, p, v, g, hv) -> float:
+        """The thumb-into-palm cost ½ w Σ max(0, pen)² on the linear model of the last
+        visibility pass: adds its gradient to g, its Gauss-Newton product to hv (in place)."""
+        p0, pen0, grad = self._collision
+        pen = pen0 + (p - p0) @ grad
+        hit = pen > 0
+        if not hit.any():
+            return 0.0
+        pen, grad = pen[hit], grad[:, hit]
+        g += self.collision * (grad @ pen)
+        if hv is not None:
+            hv += self.collision * (grad @ (v @ grad))
+        return 0.5 * self.collision * float(pen @ pen)
+
     def occlusion_of(self, idx: np.ndarray):
         """Occlusion thresholds (N,) m of pool points `idx` (residuals_t), or None: off."""
         return self._occlusion_pool.take(idx) if self.occlusion else None
@@ -318,6 +374,8 @@ class DepthProblem:
         self.sampler.set_visibility(vis)
         if self.data_points:
             self._pair_data(pts, vis)
+        if self.collision:
+            self._linearise_collision(p, self._last_rows if p is self.last_p else None)
         if self.prior or self.synergy:
             seen = self.pool.digit_share @ vis                  # (5,) share of each digit seen
             hidden = seen < 0.15

@@ -60,6 +60,9 @@ class TrackerSettings:
                                       #   flex PIP with MCP: the benchmark flatters it)
     crossing: float = 1e-2            # adjacent fingers swung past each other, m²/rad² (0 = off);
                                       #   12 takes: fast 5-9 -> 4-6 mm, frames < 20 mm 28-83 -> 92-99 %
+    collision: float = 30.0           # thumb into the palm (collision.py), weight on ½ Σ pen² (0 = off);
+                                      #   12 takes x 2 seeds: behind 7-10 -> 5-7 mm, frames < 20 mm
+                                      #   33-57 -> 60-79 %, all frames < 20 mm 75-81 -> 83-85 %
     wrist_margin: float = 0.0075      # hand pixels kept behind the predicted wrist plane, m
     prediction: float = 0.5           # damping of the constant-velocity prediction
     calibrate_frames: int = 20        # frames whose votes fix the hand scale (0: off)
@@ -227,7 +230,7 @@ class Tracker:
                             robust=s.robust, visibility_every=s.visibility_every,
                             edge_px=s.edge_px, data_points=s.data_points, seed=s.seed + self.frame,
                             prior=s.prior, synergy=s.synergy, occlusion=s.occlusion,
-                            crossing=s.crossing)
+                            crossing=s.crossing, collision=s.collision)
 
     def _convergence(self):
         """Stop rule for a stochastic objective: each step jitters with the sample set, so

@@ -142,3 +142,31 @@ def test_crossing_fingers_cost_and_are_pushed_apart(frame):
     assert prob.values(q[None])[0] - plain.values(q[None])[0] == pytest.approx(e - e0, rel=1e-9)
     q[mid] = q[ring] = 0.0
     assert prob.values(q[None])[0] == pytest.approx(plain.values(q[None])[0], rel=1e-12)
+
+
+def test_thumb_in_the_palm_costs_and_is_pushed_out(frame):
+    """The thumb swung across and pressed into the palm (TM flexed, abduction below the
+    palm plane) gets a penetration cost whose gradient, from the linear model of the
+    visibility pass, lifts it back out; the true pose has none."""
+    from smd_handcap.collision import capsules_of
+    prob, p = make_problem(frame, collision=30.0, data_points=0)
+    caps = capsules_of(prob.model)
+    assert caps.penetration(kinematics.skinning_matrices(prob.model, p))[0].max() < 0
+    q = p.copy()
+    for name, value in (("thumb_tm_flex", 0.6), ("thumb_tm_abd", -0.1)):
+        q[dofs.PARAM_INDEX[name]] = value                      # within the limits, ~1 cm inside
+    pen = caps.penetration(kinematics.skinning_matrices(prob.model, q))[0]
+    assert pen.max() > 0.005
+    prob.update_visibility(q)                                  # linearised here
+    assert prob._collision is not None
+    plain, _ = make_problem(frame, data_points=0)
+    plain.update_visibility(q)
+    for pr in (prob, plain):
+        pr.resample(1)
+    e, g, _ = prob.evaluate(q, np.zeros(26))
+    e0, g0, _ = plain.evaluate(q, np.zeros(26))
+    hit = np.maximum(pen, 0).ravel()
+    assert e - e0 == pytest.approx(0.5 * 30.0 * float(hit @ hit), rel=1e-6)
+    abd = dofs.PARAM_INDEX["thumb_tm_abd"]
+    assert g[abd] - g0[abd] < 0                                 # descent lifts the thumb out
+    assert prob.values(q[None])[0] - plain.values(q[None])[0] == pytest.approx(e - e0, rel=1e-6)
