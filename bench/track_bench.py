@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from dataclasses import replace
 from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -115,7 +116,8 @@ def baselines(frames: int):
     ]
     base = None
     for name, s in configs:
-        m = run(path, s, frames)
+        # a matched hand, no size calibration: its search would cost the same on every row
+        m = run(path, replace(s, calibrate_frames=0), frames)
         base = base or m["ms"]
         print(f"{name:12s} {m['ms']:8.1f} {m['ms'] / base:6.2f} {m['mean']:8.1f} {m['under20']:6.1f} {m['lost']:5d}", flush=True)
 
