@@ -23,6 +23,7 @@ from .sampling import Sampler, make_pool, posed_pool
 
 _PALM_ONLY = np.arange(dofs.N_PARAMS) < 6
 SCALE_LIMITS = (0.8, 1.25)      # hand size relative to the model
+SETTLED_VOTES, SETTLED_SPREAD = 4, 0.01    # calibration ends early once the size is settled
 # one unit per parameter for step sizes and convergence: 1 mm, 1°
 PARAM_SCALE = np.where(dofs.IS_ANGLE, np.deg2rad(1.0), 0.001)
 
@@ -209,8 +210,15 @@ class Tracker:
 
     @property
     def calibrating(self) -> bool:
-        return (len(self._scale_estimates) < self.settings.calibrate_frames
-                and not self._calibration_paused)
+        """Still estimating the hand size: fewer votes than `calibrate_frames`, unless the
+        last `SETTLED_VOTES` all lie within `SETTLED_SPREAD` of their median (each vote costs
+        a size search, ~40 ms: a settled size need not be voted on further)."""
+        votes = self._scale_estimates
+        if len(votes) >= self.settings.calibrate_frames or self._calibration_paused:
+            return False
+        last = votes[-SETTLED_VOTES:]
+        return not (len(votes) >= 2 * SETTLED_VOTES
+                    and max(abs(v - float(np.median(votes))) for v in last) < SETTLED_SPREAD)
 
     def _segment(self, depth, p):
         """(observation of the hand around pose p, the skinning matrices at p (B,3,4))."""
