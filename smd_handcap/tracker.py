@@ -8,6 +8,7 @@ or coverage is bad is marked lost and the next one starts from the depth blob ag
 """
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass, field, replace
 
@@ -24,6 +25,7 @@ from .sampling import Sampler, make_pool, posed_pool
 _PALM_ONLY = np.arange(dofs.N_PARAMS) < 6
 SCALE_LIMITS = (0.8, 1.25)      # hand size relative to the model
 SETTLED_VOTES, SETTLED_SPREAD = 4, 0.01    # calibration ends early once the size is settled
+SECOND_OPINION_MARGIN = 0.7     # a blob re-initialisation replaces a doubtful track this much better
 # one unit per parameter for step sizes and convergence: 1 mm, 1°
 PARAM_SCALE = np.where(dofs.IS_ANGLE, np.deg2rad(1.0), 0.001)
 
@@ -73,6 +75,11 @@ class TrackerSettings:
     lost_residual_mm: float = 8.0     # rms residual of visible model points above this: lost
     lost_coverage: float = 0.55       # share of visible model points on hand pixels below this: lost
     lost_explained: float = 0.6       # share of hand pixels within 1 cm of the model below this: lost
+    doubt_frames: int = 3             # this many doubtful frames in a row: a second opinion from
+                                      #   the blob (0 = never); doubtful: rms residual above
+    doubt_residual_mm: float = 4.5    #   this or hand pixels explained below this
+    doubt_explained: float = 0.8
+    doubt_cooldown: int = 30          # doubtful frames before asking again after a lost opinion
     seed: int = 0
     max_width: int = 320              # frames wider than this are tracked on every k-th pixel
     optimiser_settings: dict = field(default_factory=dict)
@@ -114,6 +121,8 @@ class Tracker:
         self._start = None
         self._calibration_paused = False
         self._last_good = None      # (26,) the pose before the track was lost
+        self._doubt = 0             # doubtful frames in a row (see _second_opinion)
+        self._doubt_needed = self.settings.doubt_frames
 
     def _make_optimiser(self):
         s = self.settings
@@ -164,6 +173,8 @@ class Tracker:
                 self._steps_from_curvature(problem, p)
         else:
             p, iters, problem = self._track_step(depth, self._predict())
+            if problem is not None and self.settings.doubt_frames > 0:
+                p, iters, problem = self._second_opinion(depth, p, iters, problem)
         if problem is None:
             return self._lost(t0, "hand not found")
         fit = getattr(problem, "last_fit", None) or problem.fit_report(p)
@@ -181,6 +192,40 @@ class Tracker:
         return FrameResult(params=p, keypoints=self.keypoints(p), lost=bool(lost),
                            seconds=time.perf_counter() - t0, iterations=iters,
                            residual_mm=rms * 1000, scale=self.scale, error=why)
+
+    def _second_opinion(self, depth, p, iters, problem):
+        """A track that fits doubtfully frame after frame (a hand fitted back to front, a
+        palm slid onto the forearm) is not lost by the thresholds, yet wrong: after
+        `doubt_frames` such frames in a row the blob initialisation runs on this frame as
+        well, and its pose replaces the tracked one if it fits clearly better (both judged
+        on the blob's own segmentation, which does not depend on the tracked pose). A
+        second opinion that loses waits `doubt_cooldown` doubtful frames before the next."""
+        s = self.settings
+        fit = problem.last_fit
+        if fit.rms * 1000 > s.doubt_residual_mm or fit.explained < s.doubt_explained:
+            self._doubt += 1
+        else:
+            self._doubt = 0
+        if self._doubt < self._doubt_needed:
+            return p, iters, problem
+        self._doubt = 0
+        last_good, self._last_good = self._last_good, None     # blob hypotheses only
+        optimiser = copy.deepcopy(self.opt)                    # its adapted step sizes
+        q, more, blob = self._initialise(depth)
+        self._last_good = last_good
+        if blob is None:
+            self.opt = optimiser
+            return p, iters, problem
+        mine, theirs = blob.fit_report(p), blob.fit_report(q)
+        if theirs.badness < SECOND_OPINION_MARGIN * mine.badness:
+            self._doubt_needed = s.doubt_frames
+            self._steps_from_curvature(blob, q)
+            self.params = None                     # no velocity from the pose it replaces
+            blob.last_fit = theirs
+            return q, iters + more, blob
+        self._doubt_needed = s.doubt_cooldown
+        self.opt = optimiser                       # the track goes on as if never asked
+        return p, iters + more, problem
 
     def _is_lost(self, fit) -> bool:
         s = self.settings

@@ -207,3 +207,22 @@ def test_scale_search_finds_the_size_at_the_true_pose(size):
     problem = tracker._problem(obs)
     assert scale_search(problem, p, 1.0, span=0.15, steps=7) == pytest.approx(size, abs=0.02)
     assert problem.scale == 1.0                      # the search leaves the problem as it was
+
+
+def test_a_track_fitted_back_to_front_is_corrected(tmp_path):
+    """Started with the hand turned round (palm for back) it still fits at ~6 mm, never
+    enough to be called lost; after `doubt_frames` doubtful frames the blob's second opinion
+    replaces it."""
+    path = tmp_path / "grasp"
+    synth.synth_take(path, "grasp", frames=8, width=320, height=240, seed=3)
+    take, gt = Take.open(path), np.load(path / "gt.npz")
+    p0 = gt["params"][0].copy()
+    p0[dofs.PARAM_INDEX["palm_ry"]] += np.pi
+    errors = {}
+    for doubt in (0, 3):
+        res = list(track_take(take, default_hand(), TrackerSettings(calibrate_frames=0, doubt_frames=doubt),
+                              init_params=p0))
+        errors[doubt] = [float(np.linalg.norm(r.keypoints - k, axis=1).mean()) for r, k in zip(res, gt["keypoints"])]
+        assert not any(r.lost for r in res)
+    assert min(errors[0]) > 0.03                      # without: wrong all along, unnoticed
+    assert max(errors[3][4:]) < 0.006                 # with: right from the second opinion on
