@@ -197,7 +197,7 @@ def test_palm_side_of_a_pose():
 def test_scale_search_finds_the_size_at_the_true_pose(size):
     """The size cost (both ways) has its minimum at the person's hand size; a search from
     the model's own size finds it."""
-    from smd_handcap.tracker import scale_search
+    from smd_handcap.calibration import scale_search
     model = default_hand()
     intr = Intrinsics.default(320, 240)
     p = synth.motion_params("tap", 1)[0]

@@ -1,0 +1,107 @@
+"""Hand-size calibration: how well a hand of a given size explains a frame, and the size
+that explains it best.
+
+The person is not the model: the tracker scales the model about the wrist by one global
+factor (`Tracker.scale`), voted on over the first clearly tracked frames. A vote is a search
+over the size cost at the tracked pose (`scale_search`), a Gauss-Newton refinement of pose
+and size together (`refine_scale`), and a finer search there. With given keypoints the size
+comes from their wrist-to-MCP spans instead (`keypoint_scale`).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import dofs, kinematics
+from .hand_model import HandModel
+from .objective import DepthProblem, residuals
+
+SCALE_LIMITS = (0.8, 1.25)      # hand size relative to the model
+
+
+def size_cost(problem: DepthProblem, p: np.ndarray, scale: float) -> float:
+    """How badly a hand of `scale` at pose p explains the frame, both ways: the mean robust
+    squared residual of the visible model points (model -> data) plus that of 300 hand
+    pixels paired with their nearest visible model point (data -> model), m²."""
+    saved = problem.scale, problem.data_points
+    problem.scale, problem.data_points = scale, 300
+    vis = problem.update_visibility(p)
+    problem.scale, problem.data_points = saved
+    idx = np.flatnonzero(vis)
+    if len(idx) == 0 or len(problem.corr_idx) == 0:
+        return np.inf
+    both = np.concatenate([idx, problem.corr_idx])
+    x_t = kinematics.skin_points(problem.model, p, problem.pool.rest[both], problem.pool.weights[both])
+    x = p[:3] + scale * (x_t - p[:3])
+    r, _, _ = residuals(problem.obs, x[:len(idx)], problem.edge_px, problem.occlusion_of(idx))
+    huber = lambda e2: np.where(e2 < problem.robust ** 2, e2, 2 * problem.robust * np.sqrt(e2) - problem.robust ** 2)  # noqa: E731
+    data = x[len(idx):] - problem.corr_target
+    return float(huber(np.einsum("ij,ij->i", r, r)).mean() + huber(np.einsum("ij,ij->i", data, data)).mean())
+
+
+def scale_search(problem: DepthProblem, p: np.ndarray, scale: float, span: float = 0.1,
+                 steps: int = 7) -> float:
+    """The hand scale minimising `size_cost` at pose p over scale · [1 − span, 1 + span]:
+    a grid, then a parabola through the best point and its neighbours. A Gauss-Newton step
+    on the scale barely moves it (the data pairs are made at the starting size, and the
+    point-to-plane residuals slide along the surface); the cost itself has its minimum at
+    the true size (checked at the true pose of 0.9x and 1.1x hands)."""
+    grid = np.clip(scale * np.linspace(1 - span, 1 + span, steps), *SCALE_LIMITS)
+    cost = np.array([size_cost(problem, p, s) for s in grid])
+    i = int(np.argmin(cost))
+    if 0 < i < steps - 1 and np.all(np.isfinite(cost[i - 1:i + 2])):
+        c0, c1, c2 = cost[i - 1:i + 2]
+        curv = c0 - 2 * c1 + c2
+        if curv > 0:
+            return float(np.clip(grid[i] + 0.5 * (c0 - c2) / curv * (grid[1] - grid[0]), grid[i - 1], grid[i + 1]))
+    return float(grid[i])
+
+
+def refine_scale(problem: DepthProblem, p: np.ndarray, scale: float, iterations: int = 4):
+    """(scale, params) after damped Gauss-Newton on pose + hand scale about the wrist, with
+    all visible pool points (model -> data) and as many hand pixels paired with their
+    nearest visible model point (data -> model), the two directions weighted equally: the
+    first alone shrinks the hand into the silhouette, the second alone grows it."""
+    model, pool = problem.model, problem.pool
+    saved = problem.data_points
+    problem.data_points = 300
+    vis = problem.update_visibility(p)
+    problem.data_points = saved
+    idx = np.concatenate([np.flatnonzero(vis), problem.corr_idx])
+    n_model = int(vis.sum())
+    balance = np.ones(len(idx))
+    balance[n_model:] = 0.3 * n_model / max(len(idx) - n_model, 1)
+    x = np.append(p, scale)
+    damping = 1e-3
+    for _ in range(iterations):
+        pose, s = x[:26], x[26]
+        x_t, jac = kinematics.skin_points_jacobian_t(model, pose, pool.rest[idx], pool.weights[idx])
+        t = pose[:3, None]
+        offset = x_t - t
+        pts = (t + s * offset).T                                      # (N,3)
+        jac[3:] *= s
+        jac = np.concatenate([jac, offset[None]], axis=0)             # (27,3,N)
+        r_m, matched, n = residuals(problem.obs, pts[:n_model], problem.edge_px,
+                                    problem.occlusion_of(idx[:n_model]))
+        r = np.concatenate([r_m, pts[n_model:] - problem.corr_target])
+        w = problem._robust_weights(r) * balance
+        jn = jac.transpose(2, 1, 0)                                   # (N,3,27)
+        # H_E per point: n nᵀ where depth matched, diag(1,1,0) on background, I for data
+        proj = np.where(matched[:, None, None], n[:, :, None] * n[:, None, :], np.diag([1.0, 1.0, 0.0]))
+        proj = np.concatenate([proj, np.broadcast_to(np.eye(3), (len(r) - n_model, 3, 3))])
+        hj = proj @ jn                                                # (N,3,27)
+        jw = (jn * w[:, None, None]).reshape(-1, 27)
+        h = jw.T @ hj.reshape(-1, 27)
+        g = jw.T @ r.reshape(-1)
+        step = np.linalg.solve(h + damping * np.diag(np.diag(h) + 1e-12), -g)
+        x = x + step
+        x[:26] = dofs.constrain(x[:26])
+        x[26] = np.clip(x[26], *SCALE_LIMITS)
+    return float(x[26]), x[:26]
+
+
+def keypoint_scale(model: HandModel, kp: np.ndarray) -> float:
+    """Hand scale from given keypoints: wrist-to-MCP spans against the model's."""
+    idx = [dofs.KEYPOINT_NAMES.index(n) for n in ("index_mcp", "middle_mcp", "ring_mcp", "little_mcp")]
+    seen = np.linalg.norm(kp[idx] - kp[0], axis=1).sum()
+    rest = np.linalg.norm(model.keypoint_rest[idx] - model.wrist, axis=1).sum()
+    return float(np.clip(seen / rest, 0.8, 1.25))
