@@ -262,6 +262,16 @@ def skinning_matrices(model: HandModel, params: np.ndarray) -> np.ndarray:
     return g[..., :3, :] @ plan(model).rest_inv
 
 
+def scaled_skinning(a: np.ndarray, wrist: np.ndarray, scale: float) -> np.ndarray:
+    """Skinning matrices `a (B,3,4)` of the hand resized by `scale` about the posed wrist
+    `wrist (3,)` (params[:3]): t + s (A x − t) = (s A + (1 − s) t e4ᵀ) x, as Σ_b w_b = 1."""
+    if scale == 1.0:
+        return a
+    out = a * scale
+    out[:, :, 3] += (1.0 - scale) * wrist
+    return out
+
+
 def skin_points(model: HandModel, params: np.ndarray, points_rest: np.ndarray,
                 weights: np.ndarray) -> np.ndarray:
     """Eq. 1 for arbitrary points: `points_rest (N,3)` m with `weights (N,B)` -> (...,N,3)."""

@@ -284,14 +284,6 @@ class DepthProblem:
         return out
 
     # -- helpers ---------------------------------------------------------------------------
-    def _scaled_skinning(self, p: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
-        """(B,3,4) skinning matrices at p for the hand resized by `scale` about the wrist."""
-        a = kinematics.skinning_matrices(self.model, p) if a is None else a
-        if self.scale != 1.0:
-            a = a * self.scale
-            a[:, :, 3] += (1.0 - self.scale) * p[:3]
-        return a
-
     def _linearise_collision(self, p: np.ndarray, rows: np.ndarray | None) -> None:
         """At a visibility pass: the thumb-palm pairs (collision.py) within NEAR of touching, their
         penetration (k,) m at p and its gradient (26,k); the iterations until the next pass
@@ -299,7 +291,7 @@ class DepthProblem:
         cost more than the rest of the priors together)."""
         rows = kinematics.jacobian_rows(self.model, p) if rows is None else rows
         caps = self._capsules
-        a = self._scaled_skinning(p, kinematics.skinning_from_rows(rows))
+        a = kinematics.scaled_skinning(kinematics.skinning_from_rows(rows), p[:3], self.scale)
         pen, t, diff, dist = caps.penetration(a, self.scale)                  # (S,C) pairs, flattened
         pen, t, diff, dist = pen.ravel(), t.ravel(), diff.reshape(-1, 3), dist.ravel()
         near = np.flatnonzero(pen > -NEAR)
@@ -367,15 +359,16 @@ class DepthProblem:
     def update_visibility(self, p: np.ndarray, skinning: np.ndarray | None = None) -> np.ndarray:
         """Visibility pass at `p` (`skinning (B,3,4)` there if known): sets the sampler's
         visible points, the data pairs and the hidden fingers' prior weights."""
-        if skinning is None and self._last_rows is not None and p is self.last_p:
-            skinning = kinematics.skinning_from_rows(self._last_rows)
+        rows = self._last_rows if p is self.last_p else None       # this pose's, if evaluated
+        if skinning is None and rows is not None:
+            skinning = kinematics.skinning_from_rows(rows)
         pts, nrm, occ = posed_pool(self.model, p, self.pool, self.scale, skinning)
         vis = visible_points(pts, nrm, occ, self.obs.intr)
         self.sampler.set_visibility(vis)
         if self.data_points:
             self._pair_data(pts, vis)
         if self.collision:
-            self._linearise_collision(p, self._last_rows if p is self.last_p else None)
+            self._linearise_collision(p, rows)
         if self.prior or self.synergy:
             seen = self.pool.digit_share @ vis                  # (5,) share of each digit seen
             hidden = seen < 0.15

@@ -121,9 +121,7 @@ def posed_pool(model: HandModel, params: np.ndarray, pool: SurfacePool, scale: f
     reads only their direction. `skinning (B,3,4)`: the skinning matrices at `params` if
     already known."""
     a = kinematics.skinning_matrices(model, params) if skinning is None else skinning
-    if scale != 1.0:            # t + s (A x − t) = (s A + (1 − s) t e4ᵀ) x, as Σ_b w_b = 1
-        a = a * scale
-        a[:, :, 3] += (1.0 - scale) * params[:3]
+    a = kinematics.scaled_skinning(a, params[:3], scale)
     posed = pool.packed_posing @ a.transpose(0, 2, 1).reshape(-1, 3)  # rows 4b+j of A_bᵀ
     n = len(pool.part)
     return posed[:n], posed[n:2 * n], posed[2 * n:]
