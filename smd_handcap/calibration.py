@@ -104,4 +104,4 @@ def keypoint_scale(model: HandModel, kp: np.ndarray) -> float:
     idx = [dofs.KEYPOINT_NAMES.index(n) for n in ("index_mcp", "middle_mcp", "ring_mcp", "little_mcp")]
     seen = np.linalg.norm(kp[idx] - kp[0], axis=1).sum()
     rest = np.linalg.norm(model.keypoint_rest[idx] - model.wrist, axis=1).sum()
-    return float(np.clip(seen / rest, 0.8, 1.25))
+    return float(np.clip(seen / rest, *SCALE_LIMITS))

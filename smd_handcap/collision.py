@@ -46,8 +46,9 @@ class Capsules:
         kp = model.keypoint_rest
         k = dofs.KEYPOINT_NAMES
         centres, sphere_bone = [], []
-        for j, bone in ((2, "thumb2"), (3, "thumb3")):          # MCP -> IP, IP -> tip
-            head, tail = kp[k.index(("thumb_mcp", "thumb_ip")[j - 2])], kp[k.index(("thumb_ip", "thumb_tip")[j - 2])]
+        for bone, head_name, tail_name in (("thumb2", "thumb_mcp", "thumb_ip"),
+                                           ("thumb3", "thumb_ip", "thumb_tip")):
+            head, tail = kp[k.index(head_name)], kp[k.index(tail_name)]
             for f in _ALONG:
                 centres.append(head + f * (tail - head))
                 sphere_bone.append(dofs.BONE_INDEX[bone])
@@ -59,10 +60,10 @@ class Capsules:
         self.sphere_radius = np.array([_radius(model, b) for b in self.sphere_bone])
         palm = dofs.BONE_INDEX["palm"]
         self.palm_radius = _palm_radii(model, self.palm_rest)
-        # all 14 rest points packed once (kinematics.pack_points): spheres, palm heads, tails
+        # the rest points packed once (kinematics.pack_points): spheres, palm heads, tails
         pts = np.concatenate([self.sphere_rest, self.palm_rest[:, 0], self.palm_rest[:, 1]])
         bones = np.concatenate([self.sphere_bone, np.full(2 * len(mcps), palm)])
-        self._packed = kinematics.pack_points(pts, np.eye(model.n_bones)[bones])   # (4B,14)
+        self._packed = kinematics.pack_points(pts, np.eye(model.n_bones)[bones])   # (4B,S+2C)
         self._packed_t = np.ascontiguousarray(self._packed.T)
         self.slack = np.zeros((len(centres), len(mcps)))
         rest = self.penetration(kinematics.skinning_matrices(model, np.zeros(dofs.N_PARAMS)))[0]
@@ -71,9 +72,9 @@ class Capsules:
     def penetration(self, skinning: np.ndarray, scale: float = 1.0):
         """(pen (S,C) m, t (S,C) place of the closest capsule point (0 = wrist), c − x
         (S,C,3) m, |c − x| (S,C) m) at skinning matrices (B,3,4) (of the scaled hand)."""
-        pts = self._packed_t @ skinning.transpose(0, 2, 1).reshape(-1, 3)      # (14,3) posed
-        s = len(self.sphere_bone)
-        c, q0, q1 = pts[:s], pts[s:s + 4], pts[s + 4:]
+        pts = self._packed_t @ skinning.transpose(0, 2, 1).reshape(-1, 3)      # (S+2C,3) posed
+        s, n_caps = len(self.sphere_bone), len(self.palm_rest)
+        c, q0, q1 = pts[:s], pts[s:s + n_caps], pts[s + n_caps:]
         d = q1 - q0                                                            # (C,3)
         r = c[:, None, :] - q0[None]                                           # (S,C,3)
         t = np.add.reduce(r * d, -1) / np.add.reduce(d * d, -1)
@@ -87,9 +88,9 @@ class Capsules:
         """(4B,2K) packed rest points of pairs `flat` (K,) (indices into (S,C)): the sphere
         centres, then the closest capsule points (head + t (tail − head) packs as the
         same blend of the packed head and tail)."""
-        s = len(self.sphere_bone)
-        i, j = np.divmod(flat, self.slack.shape[1])
-        head, tail = self._packed[:, s + j], self._packed[:, s + 4 + j]
+        s, n_caps = len(self.sphere_bone), len(self.palm_rest)
+        i, j = np.divmod(flat, n_caps)
+        head, tail = self._packed[:, s + j], self._packed[:, s + n_caps + j]
         return np.concatenate([self._packed[:, i], head + t * (tail - head)], axis=1)
 
 

@@ -34,7 +34,6 @@ class Observation:
         h, w = self.valid.shape
         i = self.intr
         object.__setattr__(self, "pixel_offset", (i.cx - self.x0, i.cy - self.y0))
-        object.__setattr__(self, "quad", np.array([0, 1, w, w + 1])[:, None])   # bilinear
 
     @property
     def shape(self):
