@@ -18,14 +18,27 @@ from .objective import DepthProblem, residuals
 SCALE_LIMITS = (0.8, 1.25)      # hand size relative to the model
 
 
+PAIRS = 300                     # hand pixels paired with the model for a size estimate
+
+
+def _dense_visibility(problem: DepthProblem, p: np.ndarray) -> np.ndarray:
+    """The visibility pass at p with PAIRS data pairs instead of the tracker's few (the
+    estimate is deterministic, on all of them); returns the visible pool points (P,) bool."""
+    saved = problem.data_points
+    problem.data_points = PAIRS
+    vis = problem.update_visibility(p)
+    problem.data_points = saved
+    return vis
+
+
 def size_cost(problem: DepthProblem, p: np.ndarray, scale: float) -> float:
     """How badly a hand of `scale` at pose p explains the frame, both ways: the mean robust
-    squared residual of the visible model points (model -> data) plus that of 300 hand
+    squared residual of the visible model points (model -> data) plus that of PAIRS hand
     pixels paired with their nearest visible model point (data -> model), m²."""
-    saved = problem.scale, problem.data_points
-    problem.scale, problem.data_points = scale, 300
-    vis = problem.update_visibility(p)
-    problem.scale, problem.data_points = saved
+    saved = problem.scale
+    problem.scale = scale
+    vis = _dense_visibility(problem, p)
+    problem.scale = saved
     idx = np.flatnonzero(vis)
     if len(idx) == 0 or len(problem.corr_idx) == 0:
         return np.inf
@@ -62,10 +75,7 @@ def refine_scale(problem: DepthProblem, p: np.ndarray, scale: float, iterations:
     nearest visible model point (data -> model), the two directions weighted equally: the
     first alone shrinks the hand into the silhouette, the second alone grows it."""
     model, pool = problem.model, problem.pool
-    saved = problem.data_points
-    problem.data_points = 300
-    vis = problem.update_visibility(p)
-    problem.data_points = saved
+    vis = _dense_visibility(problem, p)
     idx = np.concatenate([np.flatnonzero(vis), problem.corr_idx])
     n_model = int(vis.sum())
     balance = np.ones(len(idx))

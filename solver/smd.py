@@ -133,6 +133,11 @@ class SMD:
         self._gmax = None
         self._gcount = self.n_init
 
+    def _shorten_steps(self, factor: float) -> None:
+        """a ← a · factor, no lower than its bound: the retreat after a bad step."""
+        if self.a is not None:
+            self.a = np.maximum(self.a * factor, self.a_range[0] * self.a_ref)
+
     @property
     def warming_up(self) -> bool:
         return self._gcount < self.n_init
@@ -170,8 +175,7 @@ class SMD:
                     message = "non-finite objective"
                     break
                 p, v = p_prev, np.zeros(n)
-                if self.a is not None:
-                    self.a = np.maximum(self.a * 0.5, self.a_range[0] * self.a_ref)
+                self._shorten_steps(0.5)
                 it += 1
                 continue
             failures = 0
@@ -181,7 +185,7 @@ class SMD:
                 elif E > self.blowup * best[0] and self.a is not None and not self.warming_up:
                     # diverging: back to the best iterate with shorter steps
                     p, v = best[1], np.zeros(n)
-                    self.a = np.maximum(self.a * 0.25, self.a_range[0] * self.a_ref)
+                    self._shorten_steps(0.25)
                     history.append(float(E))
                     it += 1
                     continue
