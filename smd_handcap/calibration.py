@@ -46,9 +46,17 @@ def size_cost(problem: DepthProblem, p: np.ndarray, scale: float) -> float:
     x_t = kinematics.skin_points(problem.model, p, problem.pool.rest[both], problem.pool.weights[both])
     x = p[:3] + scale * (x_t - p[:3])
     r, _, _ = residuals(problem.obs, x[:len(idx)], problem.edge_px, problem.occlusion_of(idx))
-    huber = lambda e2: np.where(e2 < problem.robust ** 2, e2, 2 * problem.robust * np.sqrt(e2) - problem.robust ** 2)  # noqa: E731
     data = x[len(idx):] - problem.corr_target
-    return float(huber(np.einsum("ij,ij->i", r, r)).mean() + huber(np.einsum("ij,ij->i", data, data)).mean())
+    return float(_huber(np.einsum("ij,ij->i", r, r), problem.robust).mean()
+                 + _huber(np.einsum("ij,ij->i", data, data), problem.robust).mean())
+
+
+def _huber(e2: np.ndarray, robust: float | None) -> np.ndarray:
+    """Huber cost of squared residual lengths `e2` m² with threshold `robust` m (the cost
+    whose IRLS weights are `DepthProblem._robust_weights`); None: plain squares."""
+    if robust is None:
+        return e2
+    return np.where(e2 < robust ** 2, e2, 2 * robust * np.sqrt(e2) - robust ** 2)
 
 
 def scale_search(problem: DepthProblem, p: np.ndarray, scale: float, span: float = 0.1,

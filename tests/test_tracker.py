@@ -207,6 +207,9 @@ def test_scale_search_finds_the_size_at_the_true_pose(size):
     problem = tracker._problem(obs)
     assert scale_search(problem, p, 1.0, span=0.15, steps=7) == pytest.approx(size, abs=0.02)
     assert problem.scale == 1.0                      # the search leaves the problem as it was
+    # the paper's pure form (no robust weights) has a size cost too
+    plain = Tracker(model, intr, TrackerSettings(robust=None))
+    assert scale_search(plain._problem(obs), p, 1.0, span=0.15, steps=7) == pytest.approx(size, abs=0.03)
 
 
 def test_a_track_fitted_back_to_front_is_corrected(tmp_path):
