@@ -30,7 +30,8 @@ ROOT = Path(__file__).resolve().parents[1] / "build" / "bench"
 
 
 def take_path(motion, width, height, frames, hand_scale=1.0, perturb=0.0, seed=0) -> Path:
-    name = f"{motion}_{width}x{height}_{frames}f_s{hand_scale:g}_p{perturb:g}_seed{seed}"
+    name = (f"{motion}_{width}x{height}_{frames}f_s{hand_scale:g}_p{perturb:g}_seed{seed}"
+            f"_v{synth.MOTIONS_VERSION}")
     path = ROOT / name
     if not (path / "gt.npz").exists():
         digit = None

@@ -121,6 +121,18 @@ def recovery_hypotheses(p: np.ndarray) -> list[np.ndarray]:
     return [np.array(p, float), closed(p), dofs.constrain(open_)]
 
 
+def turned_hypotheses(p: np.ndarray, angle: float) -> list[np.ndarray]:
+    """Starting params around a pose whose palm may have drifted: p with its palm turned by
+    ±`angle` rad about each rotation parameter in turn (6 poses), digits as they are."""
+    out = []
+    for i in range(dofs.ROTATION.start, dofs.ROTATION.stop):
+        for sign in (-1.0, 1.0):
+            q = np.array(p, float)
+            q[i] += sign * angle
+            out.append(q)
+    return out
+
+
 def palm_faces_camera(model: HandModel, p: np.ndarray) -> bool:
     """Whether the volar side of the palm at params `p (26,)` faces the camera."""
     rot = kinematics.palm_rotation(p[dofs.ROTATION]) @ model.canonical

@@ -22,6 +22,9 @@ from .sensor import SensorModel
 from .take import write_frame
 
 MOTIONS = ("grasp", "tap", "behind", "fast")
+# bumped whenever a motion changes, so cached takes (bench/) are made anew. 2: the thumb of
+# the grasp and behind fists no longer passes through the curled fingers (it went 12-17 mm in)
+MOTIONS_VERSION = 2
 _P = dofs.PARAM_INDEX
 
 
@@ -49,9 +52,11 @@ def motion_params(motion: str, frames: int, fps: float = 30.0) -> np.ndarray:
         for f in dofs.FINGERS:
             p[:, _P[f"{f}_mcp_flex"]] = 0.1 + 1.2 * close
             p[:, _P[f"{f}_pip_flex"]] = 0.15 + 1.3 * close
-        p[:, _P["thumb_tm_flex"]] = 0.6 * close
-        p[:, _P["thumb_mcp_flex"]] = 0.6 * close
-        p[:, _P["thumb_ip_flex"]] = 0.7 * close
+        # the thumb closes beside the index finger: one that swings further across the
+        # palm goes through the curled fingers of this hand (test_synth checks the fist)
+        p[:, _P["thumb_tm_abd"]] = 0.2 - 0.08 * close
+        p[:, _P["thumb_mcp_flex"]] = 0.2 * close
+        p[:, _P["thumb_ip_flex"]] = 0.5 * close
         p[:, _P["palm_ry"]] = np.deg2rad(45) * np.sin(2 * np.pi * t / 4.0)
         p[:, _P["palm_rz"]] = np.deg2rad(15) * np.sin(2 * np.pi * t / 5.0)
     elif motion == "tap":
@@ -67,7 +72,8 @@ def motion_params(motion: str, frames: int, fps: float = 30.0) -> np.ndarray:
         for f in dofs.FINGERS:
             p[:, _P[f"{f}_mcp_flex"]] = 0.1 + 1.0 * bend
             p[:, _P[f"{f}_pip_flex"]] = 0.15 + 1.2 * bend
-        p[:, _P["thumb_tm_flex"]] = 0.4 * bend
+        p[:, _P["thumb_tm_flex"]] = 0.15 * bend          # behind the palm, clear of the curl
+        p[:, _P["thumb_tm_abd"]] = 0.2 - 0.08 * bend
     elif motion == "fast":
         p[:, _P["palm_tx"]] = 0.07 * np.sin(2 * np.pi * t / 1.2)
         p[:, _P["palm_ty"]] = 0.04 + 0.04 * np.sin(2 * np.pi * t / 0.9)
@@ -123,5 +129,6 @@ def synth_take(out_dir, motion: str = "grasp", frames: int = 60, width: int = 32
         if progress:
             progress(i, frames)
     kps = kinematics.keypoints(model, params)
-    np.savez(out / "gt.npz", keypoints=kps, params=params, scale=hand_scale, motion=motion, side=side)
+    np.savez(out / "gt.npz", keypoints=kps, params=params, scale=hand_scale, motion=motion, side=side,
+             motions_version=MOTIONS_VERSION)
     return out

@@ -78,8 +78,12 @@ class TrackerSettings:
     doubt_frames: int = 3             # this many doubtful frames in a row: a second opinion from
                                       #   the blob (0 = never); doubtful: rms residual above
     doubt_residual_mm: float = 4.5    #   this or hand pixels explained below this
-    doubt_explained: float = 0.8
-    doubt_cooldown: int = 30          # doubtful frames before asking again after a lost opinion
+    doubt_explained: float = 0.8      #   or less of the visible model on hand pixels than
+    doubt_coverage: float = 0.85      #   this (fingers left sticking out of the silhouette)
+    doubt_cooldown: int = 10          # doubtful frames before asking again after a lost opinion
+                                      #   (12 takes: 30 -> 10 mean 3.97 -> 3.89 mm, seed 2 the same)
+    doubt_turn: float = 20.0          # degrees: the second opinion also tries the tracked pose
+                                      #   with its palm turned this much about each axis (0 = off)
     seed: int = 0
     max_width: int = 320              # frames wider than this are tracked on every k-th pixel
     optimiser_settings: dict = field(default_factory=dict)
@@ -195,14 +199,17 @@ class Tracker:
 
     def _second_opinion(self, depth, p, iters, problem):
         """A track that fits doubtfully frame after frame (a hand fitted back to front, a
-        palm slid onto the forearm) is not lost by the thresholds, yet wrong: after
-        `doubt_frames` such frames in a row the blob initialisation runs on this frame as
-        well, and its pose replaces the tracked one if it fits clearly better (both judged
-        on the blob's own segmentation, which does not depend on the tracked pose). A
-        second opinion that loses waits `doubt_cooldown` doubtful frames before the next."""
+        palm slid onto the forearm or lagging a turning fist, fingers left behind as they
+        curl out of sight) is not lost by the thresholds, yet wrong: after `doubt_frames`
+        such frames in a row the blob initialisation runs on this frame as well, and so do
+        solves from the tracked pose with its palm turned (`doubt_turn`) and with its digits
+        curled and open; the best replaces the tracked pose if it fits clearly better (all
+        judged on the blob's own segmentation, which does not depend on the tracked pose).
+        A second opinion that loses waits `doubt_cooldown` doubtful frames before the next."""
         s = self.settings
         fit = problem.last_fit
-        if fit.rms * 1000 > s.doubt_residual_mm or fit.explained < s.doubt_explained:
+        if (fit.rms * 1000 > s.doubt_residual_mm or fit.explained < s.doubt_explained
+                or fit.coverage < s.doubt_coverage):
             self._doubt += 1
         else:
             self._doubt = 0
@@ -216,13 +223,27 @@ class Tracker:
         if blob is None:
             self.opt = optimiser
             return p, iters, problem
-        mine, theirs = blob.fit_report(p), blob.fit_report(q)
-        if theirs.badness < SECOND_OPINION_MARGIN * mine.badness:
+        best = (blob.fit_report(q).badness, q, blob)
+        local = init.recovery_hypotheses(p)[1:]
+        if s.doubt_turn > 0:
+            local += init.turned_hypotheses(p, np.deg2rad(s.doubt_turn))
+        self._calibration_paused = True
+        for p0 in local:
+            self.opt.reset()
+            # each on its own segmentation (cut at its wrist): on the blob's, which keeps
+            # the forearm, a solve from the true pose drifts 10 mm up the arm
+            q2, it2, own = self._solve(depth, p0, s.init_iterations, near=True)
+            more += it2
+            if own is not None and blob.fit_report(q2).badness < best[0]:
+                best = (blob.fit_report(q2).badness, q2, own)
+        self._calibration_paused = False
+        theirs, q, winner = best
+        if theirs < SECOND_OPINION_MARGIN * blob.fit_report(p).badness:
             self._doubt_needed = s.doubt_frames
-            self._steps_from_curvature(blob, q)
+            self._steps_from_curvature(winner, q)
             self.params = None                     # no velocity from the pose it replaces
-            blob.last_fit = theirs
-            return q, iters + more, blob
+            winner.last_fit = winner.fit_report(q)
+            return q, iters + more, winner
         self._doubt_needed = s.doubt_cooldown
         self.opt = optimiser                       # the track goes on as if never asked
         return p, iters + more, problem
@@ -378,7 +399,8 @@ class Tracker:
         solved for `init_iterations`, the best fit kept."""
         if self._start is not None:
             p, self._start = self._start, None
-            return self._solve(depth, p, self.settings.init_iterations, near=True)
+            self._last_good = p          # a given start that fits badly is recovered from, not
+            return self._solve(depth, p, self.settings.init_iterations, near=True)   # dropped
         if self._last_good is not None:
             # the hand is usually still near where the track was lost: if a solve from there
             # fits well, that is the answer (blob hypotheses start from an open hand at the

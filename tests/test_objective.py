@@ -170,3 +170,31 @@ def test_thumb_in_the_palm_costs_and_is_pushed_out(frame):
     abd = dofs.PARAM_INDEX["thumb_tm_abd"]
     assert g[abd] - g0[abd] < 0                                 # descent lifts the thumb out
     assert prob.values(q[None])[0] - plain.values(q[None])[0] == pytest.approx(e - e0, rel=1e-6)
+
+
+def test_thumb_through_the_curled_fingers_costs_and_is_pushed_out(frame):
+    """A fist whose thumb swings across into the curled fingers (the benchmark's grasp
+    motion before it was fixed) is penetration the cost sees on the finger capsules."""
+    from smd_handcap.collision import capsules_of
+    prob, p = make_problem(frame, collision=30.0, data_points=0)
+    caps = capsules_of(prob.model)
+    q = p.copy()
+    for f in dofs.FINGERS:
+        q[dofs.PARAM_INDEX[f"{f}_mcp_flex"]] = 1.3
+        q[dofs.PARAM_INDEX[f"{f}_pip_flex"]] = 1.45
+    for name, value in (("thumb_tm_flex", 0.6), ("thumb_mcp_flex", 0.6), ("thumb_ip_flex", 0.7)):
+        q[dofs.PARAM_INDEX[name]] = value
+    pen = caps.penetration(kinematics.skinning_matrices(prob.model, q))[0]
+    n_palm = int(np.sum(caps.capsule_bone == dofs.BONE_INDEX["palm"]))
+    assert pen[:, n_palm:].max() > 0.005 and pen[:, :n_palm].max() < 0   # fingers, not palm
+    prob.update_visibility(q)
+    plain, _ = make_problem(frame, data_points=0)
+    plain.update_visibility(q)
+    for pr in (prob, plain):
+        pr.resample(1)
+    e, g, _ = prob.evaluate(q, np.zeros(26))
+    e0, g0, _ = plain.evaluate(q, np.zeros(26))
+    hit = np.maximum(pen, 0).ravel()
+    assert e - e0 == pytest.approx(0.5 * 30.0 * float(hit @ hit), rel=1e-6)
+    step = q - 1e-3 * (g - g0) / np.linalg.norm(g - g0)       # down the collision gradient
+    assert caps.penetration(kinematics.skinning_matrices(prob.model, step))[0].max() < pen.max()

@@ -6,6 +6,7 @@ from smd_handcap import dofs, init, kinematics, segment, synth
 from smd_handcap.camera import Intrinsics
 from smd_handcap.default_hand import default_hand
 from smd_handcap.sampling import Sampler, make_pool, posed_pool, visible_points
+from smd_handcap.sensor import SensorModel
 from smd_handcap.take import Take
 from smd_handcap.tracker import Tracker, TrackerSettings, track_take
 
@@ -229,3 +230,45 @@ def test_a_track_fitted_back_to_front_is_corrected(tmp_path):
         assert not any(r.lost for r in res)
     assert min(errors[0]) > 0.03                      # without: wrong all along, unnoticed
     assert max(errors[3][4:]) < 0.006                 # with: right from the second opinion on
+
+
+@pytest.mark.parametrize("turn_deg", [25, -25])
+def test_second_opinion_turns_a_lagging_palm_back(turn_deg):
+    """A closed fist whose tracked palm lags 25° behind its turn (seen in the grasp motion:
+    the fingers take up the misfit, the blob's open-hand hypotheses cannot fit a fist): the
+    second opinion's solves from the tracked pose with its palm turned find it again."""
+    model, intr = default_hand(), Intrinsics.default(320, 240)
+    p = synth.motion_params("grasp", 60)[45]                          # the fist, closed
+    depth = SensorModel().apply(synth.render_frame(model, p, intr), np.random.default_rng(0))
+    truth = kinematics.keypoints(model, p)
+    wrong = p.copy()
+    wrong[dofs.PARAM_INDEX["palm_ry"]] += np.deg2rad(turn_deg)
+    errors = {}
+    for turn in (0.0, 20.0):
+        tracker = Tracker(model, intr, TrackerSettings(calibrate_frames=0, doubt_turn=turn))
+        obs, _ = tracker._segment(depth, wrong)
+        problem = tracker._problem(obs)
+        problem.last_fit = problem.fit_report(wrong)
+        tracker.params, tracker._doubt = wrong, tracker.settings.doubt_frames - 1   # 3rd doubtful frame
+        q, _, _ = tracker._second_opinion(depth, wrong, 0, problem)
+        errors[turn] = np.linalg.norm(kinematics.keypoints(model, q) - truth, axis=1).mean()
+    assert np.linalg.norm(kinematics.keypoints(model, wrong) - truth, axis=1).mean() > 0.015
+    assert errors[0.0] > 0.01                           # blob and digit hypotheses: still off
+    assert errors[20.0] < 0.005                         # turned back
+
+
+def test_a_given_start_that_fails_its_first_frame_is_recovered_from():
+    """The start pose is the user's: if the first frame does not fit it (here the hand is
+    8 cm aside in that frame) the next frame is solved from it again, not from the blob (a
+    fist, which the blob's hypotheses fit 2-6 cm off)."""
+    model, intr = default_hand(), Intrinsics.default(320, 240)
+    p = synth.motion_params("grasp", 60)[45]
+    moved = p.copy()
+    moved[0] += 0.08
+    rng = np.random.default_rng(0)
+    tracker = Tracker(model, intr, TrackerSettings(calibrate_frames=0))
+    tracker.start(init_params=p)
+    first = tracker.track(SensorModel().apply(synth.render_frame(model, moved, intr), rng))
+    second = tracker.track(SensorModel().apply(synth.render_frame(model, p, intr), rng))
+    assert first.lost and not second.lost
+    assert np.linalg.norm(second.keypoints - kinematics.keypoints(model, p), axis=1).mean() < 0.005
