@@ -67,7 +67,10 @@ class TrackerSettings:
                                       #   12 takes x 2 seeds: behind 7-10 -> 5-7 mm, frames < 20 mm
                                       #   33-57 -> 60-79 %, all frames < 20 mm 75-81 -> 83-85 %
     wrist_margin: float = 0.0075      # hand pixels kept behind the predicted wrist plane, m
-    prediction: float = 0.5           # damping of the constant-velocity prediction
+    prediction: float = 0.5           # damping of the constant-velocity prediction, digits
+    prediction_palm: float = 0.8      #   and palm (a rigid hand keeps its speed: 0.5 -> 0.8 on
+                                      #   12 takes x 3 seeds mean 3.9/3.7/4.2 -> 3.5/3.5/3.2 mm,
+                                      #   fast 4-6 -> 3-4; 1.0 overshoots; digits at 0.8 lose taps)
     calibrate_frames: int = 20        # frames whose votes fix the hand scale (0: off)
     init_iterations: int = 60         # per hypothesis at (re-)initialisation
     init_closed: bool = True          # closed-hand hypotheses beside the open ones
@@ -272,7 +275,9 @@ class Tracker:
     def _predict(self) -> np.ndarray:
         if self.previous is None:
             return self.params
-        return dofs.constrain(self.params + self.settings.prediction * (self.params - self.previous))
+        s = self.settings
+        gain = np.where(np.arange(dofs.N_PARAMS) < 6, s.prediction_palm, s.prediction)
+        return dofs.constrain(self.params + gain * (self.params - self.previous))
 
     @property
     def calibrating(self) -> bool:

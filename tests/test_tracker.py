@@ -272,3 +272,12 @@ def test_a_given_start_that_fails_its_first_frame_is_recovered_from():
     second = tracker.track(SensorModel().apply(synth.render_frame(model, p, intr), rng))
     assert first.lost and not second.lost
     assert np.linalg.norm(second.keypoints - kinematics.keypoints(model, p), axis=1).mean() < 0.005
+
+
+def test_prediction_keeps_more_of_the_palm_speed_than_the_digits():
+    tracker = Tracker(default_hand(), Intrinsics.default(160, 120),
+                      TrackerSettings(prediction=0.5, prediction_palm=0.8))
+    tracker.previous = np.zeros(dofs.N_PARAMS)
+    tracker.params = np.full(dofs.N_PARAMS, 0.02)          # within every limit, after the step too
+    step = tracker._predict() - tracker.params
+    assert np.allclose(step[:6], 0.016) and np.allclose(step[6:], 0.01)
