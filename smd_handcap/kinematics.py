@@ -351,7 +351,7 @@ def jacobian_rows(model: HandModel, params: np.ndarray) -> np.ndarray:
     g, frames, prefix = _forward_single(model, params)
     a = np.matmul(g[:, :3, :], pl.rest_inv)                        # (B,3,4) skinning matrices
     # world axes of the elemental joints: slot j of bone b turns about frame_b · prefix_j · axis
-    slot_axes = frames[:, None, :3, :3] @ prefix @ pl.slot_axis[..., None]   # (B,3,3,1)
+    slot_axes = frames[:, None, :3, :3] @ (prefix @ pl.slot_axis[..., None])   # (B,3,3,1): matvecs
     skew_k = skew(slot_axes.reshape(-1, 3)[pl.joint_slot])          # (K,3,3) [a_k]×
     # Σ_k C_pk D_kb [a_k]× (A_b − o_k e4ᵀ) for the (param, bone) pairs q of one finger
     f_q = (pl.pair_cd @ skew_k.reshape(-1, 9)).reshape(-1, 3, 3) @ a[pl.pair_bone]   # (Q,3,4)

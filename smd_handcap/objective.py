@@ -106,22 +106,18 @@ def residuals_t(obs: Observation, x: np.ndarray, edge_px: float = 0.0, occlusion
     NumPy call costs more than its arithmetic, so every step is one plain ufunc or `take`
     on contiguous rows (np.clip, np.sum, np.stack cost several times more)."""
     intr = obs.intr
-    h, w = obs.valid.shape
-    xs, ys = x[..., 0, :], x[..., 1, :]
-    z = np.maximum(x[..., 2, :], 1e-3)
-    iz = 1.0 / z
-    u = xs * iz
-    u *= intr.fx
-    u += obs.pixel_offset[0]                                    # ROI pixel coordinates
-    v = ys * iz
-    v *= intr.fy
-    v += obs.pixel_offset[1]
-    matched = (u > -0.5) & (u < w - 0.5) & (v > -0.5) & (v < h - 0.5)
-    uc = np.minimum(np.maximum(u, 0.0), w - 1.001)
-    vc = np.minimum(np.maximum(v, 0.0), h - 1.001)
-    nearest = np.rint(vc).astype(np.int64)
-    nearest *= w
-    nearest += np.rint(uc).astype(np.int64)
+    w = obs.valid.shape[1]
+    z = np.maximum(x[..., 2:3, :], 1e-3)                                  # (...,1,N)
+    pix = x[..., :2, :] / z                                              # (...,2,N) (x/z, y/z)
+    pix *= obs.focal
+    pix += obs.pixel_offset_t                                            # ROI pixel coordinates
+    # the pixel a point falls on; as unsigned integers, off the ROI either way fails one test
+    ij = np.rint(pix).astype(np.int64)
+    inside = ij.view(np.uint64) < obs.size_t
+    matched = inside[..., 0, :] & inside[..., 1, :]
+    np.minimum(np.maximum(ij, 0, out=ij), obs.size_t_max, out=ij)
+    nearest = ij[..., 1, :] * w
+    nearest += ij[..., 0, :]
     matched &= obs.valid_flat.take(nearest)
     # the tangent plane of the pixel the point falls on (its surface point and unit normal;
     # a bilinear blend of 4 pixels cost 20 more calls and tracked no better)
@@ -132,17 +128,18 @@ def residuals_t(obs: Observation, x: np.ndarray, edge_px: float = 0.0, occlusion
     offset = np.add.reduce(n * (x - sn[..., :3, :]), -2, keepdims=True)   # > 0: in front
     if occlusion is not None:                   # a float m, or (N,) m per point
         n *= offset >= -occlusion
-    r_plane = n * offset
+    r = n * offset
     # background: the nearest pixel with depth, at the point's own depth (no depth match)
     ray = obs.nearest_ray_t.take(nearest, axis=-1)                       # (2,...,N)
-    lat = x[..., :2, :] - (ray * z if ray.ndim == 2 else np.moveaxis(ray * z, 0, -2))
+    if ray.ndim > 2:
+        ray = np.moveaxis(ray, 0, -2)
+    lat = x[..., :2, :] - ray * z
     if edge_px:
-        lateral = np.sqrt(np.add.reduce(lat * lat, -2))
+        lateral = np.sqrt(np.add.reduce(lat * lat, -2, keepdims=True))
         keep = np.maximum(lateral - (edge_px / intr.fx) * z, 0.0)
         keep /= np.maximum(lateral, 1e-12)
-        lat *= keep[..., None, :]
-    r = r_plane
-    r[..., :2, :] = np.where(matched[..., None, :], r_plane[..., :2, :], lat)
+        lat *= keep
+    r[..., :2, :] = np.where(matched[..., None, :], r[..., :2, :], lat)
     r[..., 2, :] *= matched
     return r, matched, n
 
@@ -284,20 +281,25 @@ class DepthProblem:
         return out
 
     # -- helpers ---------------------------------------------------------------------------
-    def _linearise_collision(self, p: np.ndarray, rows: np.ndarray | None) -> None:
-        """At a visibility pass: the thumb-palm pairs (collision.py) within NEAR of touching, their
+    def _linearise_collision(self, p: np.ndarray, rows: np.ndarray | None,
+                             skinning: np.ndarray | None = None) -> None:
+        """At a visibility pass: the thumb's pairs (collision.py) within NEAR of touching, their
         penetration (k,) m at p and its gradient (26,k); the iterations until the next pass
         use this linear model (p moves little in 5 iterations; a capsule test per iteration
         cost more than the rest of the priors together)."""
-        rows = kinematics.jacobian_rows(self.model, p) if rows is None else rows
         caps = self._capsules
-        a = kinematics.scaled_skinning(kinematics.skinning_from_rows(rows), p[:3], self.scale)
+        if skinning is None:
+            rows = kinematics.jacobian_rows(self.model, p) if rows is None else rows
+            skinning = kinematics.skinning_from_rows(rows)
+        a = kinematics.scaled_skinning(skinning, p[:3], self.scale)
         pen, t, diff, dist = caps.penetration(a, self.scale)                  # (S,C) pairs, flattened
         pen, t, diff, dist = pen.ravel(), t.ravel(), diff.reshape(-1, 3), dist.ravel()
         near = np.flatnonzero(pen > -NEAR)
         if len(near) == 0:
             self._collision = None
             return
+        if rows is None:                         # the Jacobian only when a pair is near
+            rows = kinematics.jacobian_rows(self.model, p)
         k = len(near)
         _, jac = kinematics.apply_rows(rows, caps.packed_pairs(near, t[near]))
         if self.scale != 1.0:
@@ -356,19 +358,23 @@ class DepthProblem:
             return np.ones(np.delete(r.shape, axis))
         return self.robust / np.maximum(np.sqrt(np.add.reduce(r * r, axis)), self.robust)
 
-    def update_visibility(self, p: np.ndarray, skinning: np.ndarray | None = None) -> np.ndarray:
-        """Visibility pass at `p` (`skinning (B,3,4)` there if known): sets the sampler's
-        visible points, the data pairs and the hidden fingers' prior weights."""
+    def update_visibility(self, p: np.ndarray, skinning: np.ndarray | None = None,
+                          posed=None) -> np.ndarray:
+        """Visibility pass at `p` (`skinning (B,3,4)` and `posed_pool`'s (points, normals,
+        occluders) there if known): sets the sampler's visible points, the data pairs and
+        the hidden fingers' prior weights."""
         rows = self._last_rows if p is self.last_p else None       # this pose's, if evaluated
-        if skinning is None and rows is not None:
-            skinning = kinematics.skinning_from_rows(rows)
-        pts, nrm, occ = posed_pool(self.model, p, self.pool, self.scale, skinning)
+        if skinning is None:
+            skinning = (kinematics.skinning_from_rows(rows) if rows is not None
+                        else kinematics.skinning_matrices(self.model, p))
+        pts, nrm, occ = posed if posed is not None else posed_pool(self.model, p, self.pool,
+                                                                   self.scale, skinning)
         vis = visible_points(pts, nrm, occ, self.obs.intr)
         self.sampler.set_visibility(vis)
         if self.data_points:
             self._pair_data(pts, vis)
         if self.collision:
-            self._linearise_collision(p, rows)
+            self._linearise_collision(p, rows, skinning)
         if self.prior or self.synergy:
             seen = self.pool.digit_share @ vis                  # (5,) share of each digit seen
             hidden = seen < 0.15

@@ -33,7 +33,11 @@ class Observation:
         # constants of the per-iteration projection, made once per frame
         h, w = self.valid.shape
         i = self.intr
-        object.__setattr__(self, "pixel_offset", (i.cx - self.x0, i.cy - self.y0))
+        # as (2,1) columns for (2,N) points: focal lengths, ROI pixel offset and size
+        object.__setattr__(self, "focal", np.array([[i.fx], [i.fy]]))
+        object.__setattr__(self, "pixel_offset_t", np.array([[i.cx - self.x0], [i.cy - self.y0]]))
+        object.__setattr__(self, "size_t", np.array([[w], [h]], dtype=np.uint64))
+        object.__setattr__(self, "size_t_max", np.array([[w - 1], [h - 1]]))
 
     @property
     def shape(self):

@@ -292,16 +292,18 @@ class Tracker:
                     and max(abs(v - float(np.median(votes))) for v in last) < SETTLED_SPREAD)
 
     def _segment(self, depth, p):
-        """(observation of the hand around pose p, the skinning matrices at p (B,3,4))."""
+        """(observation of the hand around pose p, the skinning matrices at p (B,3,4), the
+        posed pool at p (`posed_pool`): the first visibility pass is at this pose too)."""
         a = kinematics.skinning_matrices(self.model, p)              # once per pose
-        pts = posed_pool(self.model, p, self.pool, self.scale, a)[0]
+        posed = posed_pool(self.model, p, self.pool, self.scale, a)
+        pts = posed[0]
         kp = self.keypoints(p, a)
         wrist = kp[0]
         forward = kp[dofs.KEYPOINT_NAMES.index("middle_mcp")] - wrist
         forward /= np.linalg.norm(forward)
         mask = segment.segment_predicted(depth, self.intr, pts, wrist, forward,
                                          wrist_margin=self.settings.wrist_margin)
-        return make_observation(depth, mask, self.intr), a
+        return make_observation(depth, mask, self.intr), a, posed
 
     def _problem(self, obs):
         s = self.settings
@@ -379,16 +381,16 @@ class Tracker:
         return p, iters, problem
 
     def _solve(self, depth, p0, iterations=None, obs=None, active=None, near=False):
-        skinning = None
+        skinning = posed = None
         if obs is None:
-            obs, skinning = self._segment(depth, p0)
+            obs, skinning, posed = self._segment(depth, p0)
         if obs is None:
             return p0, 0, None
         problem = self._problem(obs)
         problem.active = active
         if near:
             self._steps_from_curvature(problem, p0)
-        problem.update_visibility(p0, skinning)
+        problem.update_visibility(p0, skinning, posed)
         stop = self._convergence()
         res = self.opt.minimize(problem, p0, max_iter=iterations or self.settings.iterations, callback=stop)
         # iterate averaging (Polyak): the stochastic steps jitter around the optimum, their

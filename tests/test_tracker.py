@@ -204,7 +204,7 @@ def test_scale_search_finds_the_size_at_the_true_pose(size):
     p = synth.motion_params("tap", 1)[0]
     depth = synth.render_frame(model.scaled(size), p, intr, scale=size)
     tracker = Tracker(model, intr)
-    obs, _ = tracker._segment(depth, p)
+    obs = tracker._segment(depth, p)[0]
     problem = tracker._problem(obs)
     assert scale_search(problem, p, 1.0, span=0.15, steps=7) == pytest.approx(size, abs=0.02)
     assert problem.scale == 1.0                      # the search leaves the problem as it was
@@ -246,7 +246,7 @@ def test_second_opinion_turns_a_lagging_palm_back(turn_deg):
     errors = {}
     for turn in (0.0, 20.0):
         tracker = Tracker(model, intr, TrackerSettings(calibrate_frames=0, doubt_turn=turn))
-        obs, _ = tracker._segment(depth, wrong)
+        obs = tracker._segment(depth, wrong)[0]
         problem = tracker._problem(obs)
         problem.last_fit = problem.fit_report(wrong)
         tracker.params, tracker._doubt = wrong, tracker.settings.doubt_frames - 1   # 3rd doubtful frame
