@@ -343,28 +343,33 @@ def skinning_from_rows(rows: np.ndarray) -> np.ndarray:
     return rows[:3].reshape(3, -1, 4).transpose(1, 0, 2)
 
 
-def jacobian_rows(model: HandModel, params: np.ndarray) -> np.ndarray:
+def jacobian_rows(model: HandModel, params: np.ndarray, finger_rows: np.ndarray | None = None) -> np.ndarray:
     """(81,4B) rows for packed points: 0..2 skin them (eq. 1), then 3 rows per parameter
-    (see `skin_packed_jacobian_t`)."""
+    (see `skin_packed_jacobian_t`). `finger_rows`: earlier rows whose joint-parameter
+    blocks (rows 21..80) are reused instead of recomputed (the tracker's lagged Jacobian,
+    DepthProblem.jacobian_every); the skinning and the palm rows are always this pose's."""
     pl = plan(model)
     b = model.n_bones
     g, frames, prefix = _forward_single(model, params)
     a = np.matmul(g[:, :3, :], pl.rest_inv)                        # (B,3,4) skinning matrices
-    # world axes of the elemental joints: slot j of bone b turns about frame_b · prefix_j · axis
-    slot_axes = frames[:, None, :3, :3] @ (prefix @ pl.slot_axis[..., None])   # (B,3,3,1): matvecs
-    skew_k = skew(slot_axes.reshape(-1, 3)[pl.joint_slot])          # (K,3,3) [a_k]×
-    # Σ_k C_pk D_kb [a_k]× (A_b − o_k e4ᵀ) for the (param, bone) pairs q of one finger
-    f_q = (pl.pair_cd @ skew_k.reshape(-1, 9)).reshape(-1, 3, 3) @ a[pl.pair_bone]   # (Q,3,4)
-    f_q[:, :, 3] -= pl.pair_cd @ (skew_k @ frames[model.joint_bone, :3, 3:])[:, :, 0]
-    out = np.zeros((dofs.N_PARAMS + 1, 3, b, 4))
+    if finger_rows is None:
+        out = np.zeros((dofs.N_PARAMS + 1, 3, b, 4))
+        out[1:4] = pl.translation_rows
+        # world axes of the elemental joints: slot j of bone b turns about frame_b · prefix_j · axis
+        slot_axes = frames[:, None, :3, :3] @ (prefix @ pl.slot_axis[..., None])   # (B,3,3,1): matvecs
+        skew_k = skew(slot_axes.reshape(-1, 3)[pl.joint_slot])      # (K,3,3) [a_k]×
+        # Σ_k C_pk D_kb [a_k]× (A_b − o_k e4ᵀ) for the (param, bone) pairs q of one finger
+        f_q = (pl.pair_cd @ skew_k.reshape(-1, 9)).reshape(-1, 3, 3) @ a[pl.pair_bone]   # (Q,3,4)
+        f_q[:, :, 3] -= pl.pair_cd @ (skew_k @ frames[model.joint_bone, :3, 3:])[:, :, 0]
+        out[pl.pair_row, :, pl.pair_bone, :] = f_q
+    else:
+        out = finger_rows.reshape(dofs.N_PARAMS + 1, 3, b, 4).copy()
     out[0] = a.transpose(1, 0, 2)
-    out[1:4] = pl.translation_rows
     # palm rotations r: [ω_r]× (A_b x − t) on every bone = [ω_r]× A_b, less ω_r × t on w
     skew_r = (palm_axes(params[3:6]) @ _SKEW).reshape(9, 3)          # rows (r, i)
     palm = skew_r @ out[0].reshape(3, 4 * b)                          # (9,4B)
     palm[:, 3::4] -= (skew_r @ params[:3])[:, None]
     out[4:7] = palm.reshape(3, 3, b, 4)
-    out[pl.pair_row, :, pl.pair_bone, :] = f_q
     return out.reshape(3 * (dofs.N_PARAMS + 1), 4 * b)
 
 

@@ -153,7 +153,7 @@ class DepthProblem:
                  visibility_every: int = 5, edge_px: float = 1.5, data_points: int = 0,
                  data_weight: float = 1.0, seed: int = 0, prior: float = 0.0,
                  hidden_gain: float = 30.0, synergy: float = 0.0, occlusion: float = 0.0,
-                 crossing: float = 0.0, collision: float = 0.0):
+                 crossing: float = 0.0, collision: float = 0.0, jacobian_every: int = 1):
         self.model, self.pool, self.sampler, self.obs = model, pool, sampler, obs
         self.scale = scale
         self.n_params = dofs.N_PARAMS
@@ -170,6 +170,12 @@ class DepthProblem:
         self.idx = None
         self.last_p = None
         self._last_rows = None                          # jacobian_rows at last_p
+        # the joint parameters' Jacobian blocks are recomputed on every `jacobian_every`-th
+        # evaluation only, in between those of the last full one (a step moves a joint
+        # axis by a degree or so; the skinning and the palm's rows are always exact)
+        self.jacobian_every = max(1, int(jacobian_every))
+        self._full_rows = None
+        self._n_evaluations = 0
         self.last_fit = None                           # FitReport of the solved pose, if known
         self.active = None                             # (n,) bool: parameters being solved
         self.prior = prior
@@ -202,7 +208,11 @@ class DepthProblem:
         n_model = len(self.idx)
         packed = self._packed_buffer(n_model)        # rows: this iteration's points, then pairs
         self.pool.packed.take(self.idx, axis=0, out=packed[:n_model])
-        rows = kinematics.jacobian_rows(self.model, p)
+        self._n_evaluations += 1
+        if (self._n_evaluations - 1) % self.jacobian_every and self._full_rows is not None:
+            rows = kinematics.jacobian_rows(self.model, p, self._full_rows)   # lagged fingers
+        else:
+            rows = self._full_rows = kinematics.jacobian_rows(self.model, p)
         self._last_rows = rows                          # the visibility pass reuses its skinning
         x, jac = kinematics.apply_rows(rows, packed.T)              # (3,N), (26,3,N)
         s = self.scale

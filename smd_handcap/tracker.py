@@ -41,6 +41,10 @@ class TrackerSettings:
     average_last: int = 6             # the result is the mean of the last iterates
     first_step: float = 0.3           # fresh SMD step sizes: this share of a Gauss-Newton step
     reset_steps_after_init: bool = True   # tracking after a (re-)initialisation starts from them
+    jacobian_every: int = 2           # finger Jacobian blocks fresh every k-th iteration, lagged
+                                      #   in between (1 = eq. 9 exactly). 12 takes x 5-6 seeds:
+                                      #   mean 3.5 -> 3.7 mm, frames < 20 mm 95.1 -> 94.1 %
+                                      #   (within seed spread), 1.2 ms per frame faster
     points_per_phalanx: int = 2       # §3.4
     palm_points: int = 15             # §3.4
     stochastic: bool = True           # False: the deterministic sampling of §5.3
@@ -311,7 +315,8 @@ class Tracker:
                             robust=s.robust, visibility_every=s.visibility_every,
                             edge_px=s.edge_px, data_points=s.data_points, seed=s.seed + self.frame,
                             prior=s.prior, synergy=s.synergy, occlusion=s.occlusion,
-                            crossing=s.crossing, collision=s.collision)
+                            crossing=s.crossing, collision=s.collision,
+                            jacobian_every=s.jacobian_every)
 
     def _convergence(self):
         """Stop rule for a stochastic objective: each step jitters with the sample set, so

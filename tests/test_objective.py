@@ -198,3 +198,30 @@ def test_thumb_through_the_curled_fingers_costs_and_is_pushed_out(frame):
     assert e - e0 == pytest.approx(0.5 * 30.0 * float(hit @ hit), rel=1e-6)
     step = q - 1e-3 * (g - g0) / np.linalg.norm(g - g0)       # down the collision gradient
     assert caps.penetration(kinematics.skinning_matrices(prob.model, step))[0].max() < pen.max()
+
+
+def test_lagged_jacobian_keeps_skinning_and_palm_exact(frame):
+    """jacobian_every=2: every other evaluation reuses the joint blocks of the last full
+    one; the skinned points, the residuals and the palm's six gradient entries stay exact,
+    and the joint entries are those of the earlier pose's Jacobian."""
+    lagged, p = make_problem(frame, jacobian_every=2, data_points=0)
+    exact, _ = make_problem(frame, data_points=0)
+    q = p.copy()
+    q[dofs.PARAM_INDEX["index_pip_flex"]] += 0.2
+    q[dofs.PARAM_INDEX["palm_rz"]] += 0.05
+    for pr in (lagged, exact):
+        pr.update_visibility(p)
+        pr.resample(1)
+        pr.evaluate(p)                                  # the first: full for both
+    exact.idx = lagged.idx
+    e_lag, g_lag, _ = lagged.evaluate(q)                # lagged joint blocks (from p)
+    e, g, _ = exact.evaluate(q)
+    assert e_lag == pytest.approx(e, rel=1e-12)
+    assert np.allclose(g_lag[:6], g[:6], rtol=1e-9, atol=1e-12)
+    assert not np.allclose(g_lag[6:], g[6:], rtol=1e-6)
+    rows_p = kinematics.jacobian_rows(lagged.model, p)
+    rows_q = kinematics.jacobian_rows(lagged.model, q, rows_p)
+    assert np.array_equal(rows_q[21:], rows_p[21:])
+    assert np.allclose(rows_q[:21], kinematics.jacobian_rows(lagged.model, q)[:21])
+    e3, g3, _ = lagged.evaluate(q)                      # the third: full again
+    assert np.allclose(g3, g, rtol=1e-9, atol=1e-12)
