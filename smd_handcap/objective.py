@@ -27,7 +27,7 @@ Options beyond the paper (the paper's pure form: `robust=None, data_points=0, ed
   as hidden there (by something the model's own visibility missed) and not pulled;
 - `crossing` m²/rad²: a one-sided cost on adjacent fingers abducted past each other
   (beyond `CROSSING_SLACK`), which a real hand cannot do;
-- `collision`: ½ w Σ pen² for the thumb's phalanges inside the palm (collision.py),
+- `collision`: ½ w Σ pen² for the thumb's phalanges inside the palm or the fingers (collision.py),
   linearised at each visibility pass.
 """
 from __future__ import annotations

@@ -67,9 +67,10 @@ class TrackerSettings:
                                       #   flex PIP with MCP: the benchmark flatters it)
     crossing: float = 1e-2            # adjacent fingers swung past each other, m²/rad² (0 = off);
                                       #   12 takes: fast 5-9 -> 4-6 mm, frames < 20 mm 28-83 -> 92-99 %
-    collision: float = 30.0           # thumb into the palm (collision.py), weight on ½ Σ pen² (0 = off);
+    collision: float = 30.0           # thumb into the palm or fingers (collision.py), weight on ½ Σ pen² (0 = off);
                                       #   12 takes x 2 seeds: behind 7-10 -> 5-7 mm, frames < 20 mm
-                                      #   33-57 -> 60-79 %, all frames < 20 mm 75-81 -> 83-85 %
+                                      #   33-57 -> 60-79 %, all frames < 20 mm 75-81 -> 83-85 % (palm
+                                      #   only; the fingers added with the valid fists: no change)
     wrist_margin: float = 0.0075      # hand pixels kept behind the predicted wrist plane, m
     prediction: float = 0.5           # damping of the constant-velocity prediction, digits
     prediction_palm: float = 0.8      #   and palm (a rigid hand keeps its speed: 0.5 -> 0.8 on
