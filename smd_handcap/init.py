@@ -104,21 +104,29 @@ _CLOSED = {f"{f}_{j}": v for f in dofs.FINGERS for j, v in (("mcp_flex", 1.1), (
 _CLOSED.update(thumb_tm_flex=0.5, thumb_mcp_flex=0.5, thumb_ip_flex=0.6)
 
 
-def closed(p: np.ndarray) -> np.ndarray:
-    """params (26,) with the palm of `p` and every digit curled (a fist)."""
+def closed(p: np.ndarray, thumb: bool = True) -> np.ndarray:
+    """params (26,) with the palm of `p` and every digit curled (a fist); `thumb=False`:
+    the long fingers only, the thumb as in `p`."""
     out = np.array(p, float)
     for name, value in _CLOSED.items():
-        out[dofs.PARAM_INDEX[name]] = value
+        if thumb or not name.startswith("thumb"):
+            out[dofs.PARAM_INDEX[name]] = value
     return out
+
+
+def opened(p: np.ndarray, thumb: bool = True) -> np.ndarray:
+    """params (26,) with the palm of `p` and the digits at rest (open); `thumb=False`: the
+    long fingers only."""
+    out = np.array(p, float)
+    out[6 if thumb else dofs.digit_params("index")[0]:] = 0.0
+    return dofs.constrain(out)
 
 
 def recovery_hypotheses(p: np.ndarray) -> list[np.ndarray]:
     """Starting params around a pose the track was lost from: as it was, its palm with the
     digits curled, and with them open. A hand is lost mostly by its fingers (curling out of
     sight, a fist closing) while the palm is still about right."""
-    open_ = np.array(p, float)
-    open_[6:] = 0.0
-    return [np.array(p, float), closed(p), dofs.constrain(open_)]
+    return [np.array(p, float), closed(p), opened(p)]
 
 
 def turned_hypotheses(p: np.ndarray, angle: float) -> list[np.ndarray]:

@@ -232,7 +232,9 @@ class Tracker:
             self.opt = optimiser
             return p, iters, problem
         best = (blob.fit_report(q).badness, q, blob)
-        local = init.recovery_hypotheses(p)[1:]
+        # the long fingers curled / opened, the thumb left as tracked: a thumb curled out of
+        # sight behind the palm costs nothing there, and once swapped in it stayed curled
+        local = [init.closed(p, thumb=False), init.opened(p, thumb=False)]
         if s.doubt_turn > 0:
             local += init.turned_hypotheses(p, np.deg2rad(s.doubt_turn))
         self._calibration_paused = True

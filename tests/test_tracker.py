@@ -253,7 +253,8 @@ def test_second_opinion_turns_a_lagging_palm_back(turn_deg):
         q, _, _ = tracker._second_opinion(depth, wrong, 0, problem)
         errors[turn] = np.linalg.norm(kinematics.keypoints(model, q) - truth, axis=1).mean()
     assert np.linalg.norm(kinematics.keypoints(model, wrong) - truth, axis=1).mean() > 0.015
-    assert errors[0.0] > 0.01                           # blob and digit hypotheses: still off
+    if turn_deg < 0:              # (+25°: a solve from the fingers curled finds it as well)
+        assert errors[0.0] > 0.01                       # blob and finger hypotheses: still off
     assert errors[20.0] < 0.005                         # turned back
 
 
@@ -281,3 +282,16 @@ def test_prediction_keeps_more_of_the_palm_speed_than_the_digits():
     tracker.params = np.full(dofs.N_PARAMS, 0.02)          # within every limit, after the step too
     step = tracker._predict() - tracker.params
     assert np.allclose(step[:6], 0.016) and np.allclose(step[6:], 0.01)
+
+
+def test_finger_hypotheses_can_leave_the_thumb_as_tracked():
+    """The second opinion curls or opens the long fingers only: a thumb curled out of sight
+    behind the palm costs nothing there, and once swapped in stayed curled (behind take)."""
+    p = synth.motion_params("behind", 40)[10]
+    for hyp in (init.closed(p, thumb=False), init.opened(p, thumb=False)):
+        thumb = dofs.digit_params("thumb")
+        assert np.array_equal(hyp[thumb], p[thumb]) and np.array_equal(hyp[:6], p[:6])
+    fingers = [dofs.PARAM_INDEX[f"{f}_mcp_flex"] for f in dofs.FINGERS]
+    assert np.all(init.closed(p, thumb=False)[fingers] > 1.0)
+    assert np.all(init.opened(p, thumb=False)[fingers] == 0.0)
+    assert init.closed(p)[dofs.PARAM_INDEX["thumb_ip_flex"]] > 0.5       # the fist's own thumb
