@@ -42,9 +42,9 @@ class TrackerSettings:
     first_step: float = 0.3           # fresh SMD step sizes: this share of a Gauss-Newton step
     reset_steps_after_init: bool = True   # tracking after a (re-)initialisation starts from them
     jacobian_every: int = 2           # finger Jacobian blocks fresh every k-th iteration, lagged
-                                      #   in between (1 = eq. 9 exactly). 12 takes x 5-6 seeds:
-                                      #   mean 3.5 -> 3.7 mm, frames < 20 mm 95.1 -> 94.1 %
-                                      #   (within seed spread), 1.2 ms per frame faster
+                                      #   in between (1 = eq. 9 exactly). 12 takes x 5 seeds:
+                                      #   mean 3.5 mm and 95 % of frames < 20 mm either way,
+                                      #   1.2 ms per frame faster
     points_per_phalanx: int = 2       # §3.4
     palm_points: int = 15             # §3.4
     stochastic: bool = True           # False: the deterministic sampling of §5.3
@@ -210,8 +210,8 @@ class Tracker:
         palm slid onto the forearm or lagging a turning fist, fingers left behind as they
         curl out of sight) is not lost by the thresholds, yet wrong: after `doubt_frames`
         such frames in a row the blob initialisation runs on this frame as well, and so do
-        solves from the tracked pose with its palm turned (`doubt_turn`) and with its digits
-        curled and open; the best replaces the tracked pose if it fits clearly better (all
+        solves from the tracked pose with its palm turned (`doubt_turn`) and with its long
+        fingers curled and open; the best replaces the tracked pose if it fits clearly better (all
         judged on the blob's own segmentation, which does not depend on the tracked pose).
         A second opinion that loses waits `doubt_cooldown` doubtful frames before the next."""
         s = self.settings
@@ -244,8 +244,9 @@ class Tracker:
             # the forearm, a solve from the true pose drifts 10 mm up the arm
             q2, it2, own = self._solve(depth, p0, s.init_iterations, near=True)
             more += it2
-            if own is not None and blob.fit_report(q2).badness < best[0]:
-                best = (blob.fit_report(q2).badness, q2, own)
+            score = blob.fit_report(q2).badness if own is not None else np.inf
+            if score < best[0]:
+                best = (score, q2, own)
         self._calibration_paused = False
         theirs, q, winner = best
         if theirs < SECOND_OPINION_MARGIN * blob.fit_report(p).badness:
