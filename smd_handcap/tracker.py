@@ -76,7 +76,10 @@ class TrackerSettings:
     prediction_palm: float = 0.8      #   and palm (a rigid hand keeps its speed: 0.5 -> 0.8 on
                                       #   12 takes x 3 seeds mean 3.9/3.7/4.2 -> 3.5/3.5/3.2 mm,
                                       #   fast 4-6 -> 3-4; 1.0 overshoots; digits at 0.8 lose taps)
-    calibrate_frames: int = 20        # frames whose votes fix the hand scale (0: off)
+    calibrate_frames: int = 10        # frames whose votes fix the hand scale (0: off); 20 -> 10
+                                      #   (later votes come from more curled, less certain poses):
+                                      #   12 takes x 4 seeds 3.6 -> 3.4 mm, mismatched x 3 seeds
+                                      #   4.4 -> 4.3 mm, and ~0.45 s less per take
     init_iterations: int = 60         # per hypothesis at (re-)initialisation
     init_closed: bool = True          # closed-hand hypotheses beside the open ones
     recover_fingers: bool = True      # after a loss, also try the last palm with digits curled / open
