@@ -5,12 +5,13 @@ Per frame: predict (damped constant velocity), segment the hand around the predi
 build the frame's observation, minimise with the chosen optimiser (SMD by default; its
 adapted step sizes carry over from frame to frame), check the fit. A frame whose residual
 or coverage is bad is marked lost and the next one starts from the depth blob again.
+Its settings, and what each was measured to do, are in settings.py.
 """
 from __future__ import annotations
 
 import copy
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
 
@@ -22,94 +23,15 @@ from .hand_model import HandModel
 from .objective import DepthProblem
 from .observation import make_observation
 from .sampling import Sampler, make_pool, posed_pool
+from .settings import FrameResult, TrackerSettings
+
+__all__ = ["FrameResult", "Tracker", "TrackerSettings", "track_take"]
 
 _PALM_ONLY = np.arange(dofs.N_PARAMS) < 6
 SETTLED_VOTES, SETTLED_SPREAD = 4, 0.01    # calibration ends early once the size is settled
 SECOND_OPINION_MARGIN = 0.7     # a blob re-initialisation replaces a doubtful track this much better
 # one unit per parameter for step sizes and convergence: 1 mm, 1°
 PARAM_SCALE = np.where(dofs.IS_ANGLE, np.deg2rad(1.0), 0.001)
-
-
-@dataclass
-class TrackerSettings:
-    optimiser: str = "smd"            # 'smd' | 'gd' | 'bfgs' | 'powell' | 'apf'
-    iterations: int = 38              # at most, per frame (12 takes x 2 seeds: 40 -> 38 the same
-                                      #   accuracy, 5.1 vs 4.8 mm, and 2 ms per frame less)
-    tol: float = 0.5                  # converged when the pose drifts < tol·PARAM_SCALE over
-    drift_window: int = 5             #   this many iterations (net drift, not the noisy steps)
-    min_iterations: int = 10          #   and at least this many were done
-    average_last: int = 6             # the result is the mean of the last iterates
-    first_step: float = 0.3           # fresh SMD step sizes: this share of a Gauss-Newton step
-    reset_steps_after_init: bool = True   # tracking after a (re-)initialisation starts from them
-    jacobian_every: int = 2           # finger Jacobian blocks fresh every k-th iteration, lagged
-                                      #   in between (1 = eq. 9 exactly). 12 takes x 5 seeds:
-                                      #   mean 3.5 mm and 95 % of frames < 20 mm either way,
-                                      #   1.2 ms per frame faster
-    points_per_phalanx: int = 2       # §3.4
-    palm_points: int = 15             # §3.4
-    stochastic: bool = True           # False: the deterministic sampling of §5.3
-    mu: float = 0.03                  # §5.1 has 0.09; with μ normalised per parameter (solver/smd.py)
-                                      # 0.03 tracks better here (bench: 8 takes, 15.1 -> 11.4 mm)
-    lam: float = 1.0                  # §5.1
-    blowup: float = 10.0              # SMD divergence guard (solver/smd.py; 0 = the paper's form)
-    visibility_every: int = 5         # §3.4
-    robust: float | None = 0.02       # Huber threshold on residuals, m; None = paper's pure form
-    occlusion: float = 0.02           # m: a model point this far behind the observed surface is
-                                      #   taken as hidden in the data, no pull (0: off); 12 takes:
-                                      #   mean 9.8 -> 5.2 mm (1.2 cm: 11.1, 3 cm: 6.4)
-    edge_px: float = 1.5              # no background pull within this many px of the silhouette
-    data_points: int = 20             # data -> model pairs per visibility pass (0 = paper's form)
-    pool_per_part: int = 60           # candidate surface points per phalanx (3x on the palm)
-    prior: float = 2e-5               # neighbour-finger prior, m²/rad² (0 = paper's form)
-    synergy: float = 3e-4             # PIP-follows-MCP prior per finger, m²/rad² (0 = off);
-                                      #   12-take set: mean 10.7 -> 10.6 mm, median 7.1 -> 4.9,
-                                      #   frames < 20 mm 59 -> 73 % (the synthetic motions all
-                                      #   flex PIP with MCP: the benchmark flatters it)
-    crossing: float = 1e-2            # adjacent fingers swung past each other, m²/rad² (0 = off);
-                                      #   12 takes: fast 5-9 -> 4-6 mm, frames < 20 mm 28-83 -> 92-99 %
-    collision: float = 30.0           # thumb into the palm or fingers (collision.py), weight on ½ Σ pen² (0 = off);
-                                      #   12 takes x 2 seeds: behind 7-10 -> 5-7 mm, frames < 20 mm
-                                      #   33-57 -> 60-79 %, all frames < 20 mm 75-81 -> 83-85 % (palm
-                                      #   only; the fingers added with the valid fists: no change)
-    wrist_margin: float = 0.0075      # hand pixels kept behind the predicted wrist plane, m
-    prediction: float = 0.5           # damping of the constant-velocity prediction, digits
-    prediction_palm: float = 0.8      #   and palm (a rigid hand keeps its speed: 0.5 -> 0.8 on
-                                      #   12 takes x 3 seeds mean 3.9/3.7/4.2 -> 3.5/3.5/3.2 mm,
-                                      #   fast 4-6 -> 3-4; 1.0 overshoots; digits at 0.8 lose taps)
-    calibrate_frames: int = 10        # frames whose votes fix the hand scale (0: off); 20 -> 10
-                                      #   (later votes come from more curled, less certain poses):
-                                      #   12 takes x 4 seeds 3.6 -> 3.4 mm, mismatched x 3 seeds
-                                      #   4.4 -> 4.3 mm, and ~0.45 s less per take
-    init_iterations: int = 60         # per hypothesis at (re-)initialisation
-    init_closed: bool = True          # closed-hand hypotheses beside the open ones
-    recover_fingers: bool = True      # after a loss, also try the last palm with digits curled / open
-    lost_residual_mm: float = 8.0     # rms residual of visible model points above this: lost
-    lost_coverage: float = 0.55       # share of visible model points on hand pixels below this: lost
-    lost_explained: float = 0.6       # share of hand pixels within 1 cm of the model below this: lost
-    doubt_frames: int = 3             # this many doubtful frames in a row: a second opinion from
-                                      #   the blob (0 = never); doubtful: rms residual above
-    doubt_residual_mm: float = 4.5    #   this or hand pixels explained below this
-    doubt_explained: float = 0.8      #   or less of the visible model on hand pixels than
-    doubt_coverage: float = 0.85      #   this (fingers left sticking out of the silhouette)
-    doubt_cooldown: int = 10          # doubtful frames before asking again after a lost opinion
-                                      #   (12 takes: 30 -> 10 mean 3.97 -> 3.89 mm, seed 2 the same)
-    doubt_turn: float = 20.0          # degrees: the second opinion also tries the tracked pose
-                                      #   with its palm turned this much about each axis (0 = off)
-    seed: int = 0
-    max_width: int = 320              # frames wider than this are tracked on every k-th pixel
-    optimiser_settings: dict = field(default_factory=dict)
-
-
-@dataclass
-class FrameResult:
-    params: np.ndarray          # (26,) m / rad
-    keypoints: np.ndarray       # (21,3) m camera space
-    lost: bool
-    seconds: float
-    iterations: int
-    residual_mm: float
-    scale: float = 1.0
-    error: str | None = None
 
 
 class Tracker:
