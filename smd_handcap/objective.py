@@ -291,16 +291,14 @@ class DepthProblem:
         return out
 
     # -- helpers ---------------------------------------------------------------------------
-    def _linearise_collision(self, p: np.ndarray, rows: np.ndarray | None,
-                             skinning: np.ndarray | None = None) -> None:
+    def _linearise_collision(self, p: np.ndarray, skinning: np.ndarray,
+                             rows: np.ndarray | None) -> None:
         """At a visibility pass: the thumb's pairs (collision.py) within NEAR of touching, their
         penetration (k,) m at p and its gradient (26,k); the iterations until the next pass
         use this linear model (p moves little in 5 iterations; a capsule test per iteration
-        cost more than the rest of the priors together)."""
+        cost more than the rest of the priors together). `skinning (B,3,4)` at p, and p's
+        `jacobian_rows` if already evaluated."""
         caps = self._capsules
-        if skinning is None:
-            rows = kinematics.jacobian_rows(self.model, p) if rows is None else rows
-            skinning = kinematics.skinning_from_rows(rows)
         a = kinematics.scaled_skinning(skinning, p[:3], self.scale)
         pen, t, diff, dist = caps.penetration(a, self.scale)                  # (S,C) pairs, flattened
         pen, t, diff, dist = pen.ravel(), t.ravel(), diff.reshape(-1, 3), dist.ravel()
@@ -319,7 +317,7 @@ class DepthProblem:
         self._collision = (p.copy(), pen[near], grad)
 
     def _collision_terms(self, p, v, g, hv) -> float:
-        """The thumb-into-palm cost ½ w Σ max(0, pen)² on the linear model of the last
+        """The thumb's collision cost ½ w Σ max(0, pen)² on the linear model of the last
         visibility pass: adds its gradient to g, its Gauss-Newton product to hv (in place)."""
         p0, pen0, grad = self._collision
         pen = pen0 + (p - p0) @ grad
@@ -384,7 +382,7 @@ class DepthProblem:
         if self.data_points:
             self._pair_data(pts, vis)
         if self.collision:
-            self._linearise_collision(p, rows, skinning)
+            self._linearise_collision(p, skinning, rows)
         if self.prior or self.synergy:
             seen = self.pool.digit_share @ vis                  # (5,) share of each digit seen
             hidden = seen < 0.15

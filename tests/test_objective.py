@@ -144,6 +144,20 @@ def test_crossing_fingers_cost_and_are_pushed_apart(frame):
     assert prob.values(q[None])[0] == pytest.approx(plain.values(q[None])[0], rel=1e-12)
 
 
+def collision_excess(frame, q):
+    """(problem with collision=30, E − E₀, g − g₀) at q against the same problem without
+    it, both linearised at q and sampled alike."""
+    prob, _ = make_problem(frame, collision=30.0, data_points=0)
+    plain, _ = make_problem(frame, data_points=0)
+    for pr in (prob, plain):
+        pr.update_visibility(q)                                # linearised here
+        pr.resample(1)
+    e, g, _ = prob.evaluate(q, np.zeros(26))
+    e0, g0, _ = plain.evaluate(q, np.zeros(26))
+    assert prob.values(q[None])[0] - plain.values(q[None])[0] == pytest.approx(e - e0, rel=1e-6)
+    return prob, e - e0, g - g0
+
+
 def test_thumb_in_the_palm_costs_and_is_pushed_out(frame):
     """The thumb swung across and pressed into the palm (TM flexed, abduction below the
     palm plane) gets a penetration cost whose gradient, from the linear model of the
@@ -157,19 +171,11 @@ def test_thumb_in_the_palm_costs_and_is_pushed_out(frame):
         q[dofs.PARAM_INDEX[name]] = value                      # within the limits, ~1 cm inside
     pen = caps.penetration(kinematics.skinning_matrices(prob.model, q))[0]
     assert pen.max() > 0.005
-    prob.update_visibility(q)                                  # linearised here
+    prob, de, dg = collision_excess(frame, q)
     assert prob._collision is not None
-    plain, _ = make_problem(frame, data_points=0)
-    plain.update_visibility(q)
-    for pr in (prob, plain):
-        pr.resample(1)
-    e, g, _ = prob.evaluate(q, np.zeros(26))
-    e0, g0, _ = plain.evaluate(q, np.zeros(26))
     hit = np.maximum(pen, 0).ravel()
-    assert e - e0 == pytest.approx(0.5 * 30.0 * float(hit @ hit), rel=1e-6)
-    abd = dofs.PARAM_INDEX["thumb_tm_abd"]
-    assert g[abd] - g0[abd] < 0                                 # descent lifts the thumb out
-    assert prob.values(q[None])[0] - plain.values(q[None])[0] == pytest.approx(e - e0, rel=1e-6)
+    assert de == pytest.approx(0.5 * 30.0 * float(hit @ hit), rel=1e-6)
+    assert dg[dofs.PARAM_INDEX["thumb_tm_abd"]] < 0             # descent lifts the thumb out
 
 
 def test_thumb_through_the_curled_fingers_costs_and_is_pushed_out(frame):
@@ -187,16 +193,10 @@ def test_thumb_through_the_curled_fingers_costs_and_is_pushed_out(frame):
     pen = caps.penetration(kinematics.skinning_matrices(prob.model, q))[0]
     n_palm = int(np.sum(caps.capsule_bone == dofs.BONE_INDEX["palm"]))
     assert pen[:, n_palm:].max() > 0.005 and pen[:, :n_palm].max() < 0   # fingers, not palm
-    prob.update_visibility(q)
-    plain, _ = make_problem(frame, data_points=0)
-    plain.update_visibility(q)
-    for pr in (prob, plain):
-        pr.resample(1)
-    e, g, _ = prob.evaluate(q, np.zeros(26))
-    e0, g0, _ = plain.evaluate(q, np.zeros(26))
+    _, de, dg = collision_excess(frame, q)
     hit = np.maximum(pen, 0).ravel()
-    assert e - e0 == pytest.approx(0.5 * 30.0 * float(hit @ hit), rel=1e-6)
-    step = q - 1e-3 * (g - g0) / np.linalg.norm(g - g0)       # down the collision gradient
+    assert de == pytest.approx(0.5 * 30.0 * float(hit @ hit), rel=1e-6)
+    step = q - 1e-3 * dg / np.linalg.norm(dg)                  # down the collision gradient
     assert caps.penetration(kinematics.skinning_matrices(prob.model, step))[0].max() < pen.max()
 
 
