@@ -12,8 +12,9 @@ from __future__ import annotations
 import numpy as np
 
 from . import dofs, kinematics
-from .hand_model import HandModel
+from .hand_model import HandModel, digit_bones
 from .objective import DepthProblem, residuals
+from .sampling import posed_pool
 
 SCALE_LIMITS = (0.8, 1.25)      # hand size relative to the model
 
@@ -21,32 +22,36 @@ SCALE_LIMITS = (0.8, 1.25)      # hand size relative to the model
 PAIRS = 300                     # hand pixels paired with the model for a size estimate
 
 
-def _dense_visibility(problem: DepthProblem, p: np.ndarray) -> np.ndarray:
-    """The visibility pass at p with PAIRS data pairs instead of the tracker's few (the
-    estimate is deterministic, on all of them); returns the visible pool points (P,) bool."""
-    saved = problem.data_points
+def _dense_visibility(problem: DepthProblem, p: np.ndarray, posed=None, pixels=None) -> np.ndarray:
+    """The visibility pass at p (`posed`: posed_pool's arrays there, if known) with PAIRS
+    data pairs instead of the tracker's few (the estimate is deterministic, on all of
+    them); returns the visible pool points (P,) bool. `pixels`: a seed for drawing the
+    paired hand pixels (the same for every call with it), else the problem's own draws."""
+    saved = problem.data_points, problem.rng
     problem.data_points = PAIRS
-    vis = problem.update_visibility(p)
-    problem.data_points = saved
+    if pixels is not None:
+        problem.rng = np.random.default_rng(pixels)
+    vis = problem.update_visibility(p, posed=posed)
+    problem.data_points, problem.rng = saved
     return vis
 
 
-def size_cost(problem: DepthProblem, p: np.ndarray, scale: float) -> float:
+def size_cost(problem: DepthProblem, p: np.ndarray, scale: float, posed=None, pixels=None) -> float:
     """How badly a hand of `scale` at pose p explains the frame, both ways: the mean robust
     squared residual of the visible model points (model -> data) plus that of PAIRS hand
-    pixels paired with their nearest visible model point (data -> model), m²."""
+    pixels paired with their nearest visible model point (data -> model), m². `posed`:
+    the pool posed at p and `scale` (posed_pool's three arrays), if already known."""
+    if posed is None:
+        posed = posed_pool(problem.model, p, problem.pool, scale)
     saved = problem.scale
     problem.scale = scale
-    vis = _dense_visibility(problem, p)
+    vis = _dense_visibility(problem, p, posed, pixels)
     problem.scale = saved
     idx = np.flatnonzero(vis)
     if len(idx) == 0 or len(problem.corr_idx) == 0:
         return np.inf
-    both = np.concatenate([idx, problem.corr_idx])
-    x_t = kinematics.skin_points(problem.model, p, problem.pool.rest[both], problem.pool.weights[both])
-    x = p[:3] + scale * (x_t - p[:3])
-    r, _, _ = residuals(problem.obs, x[:len(idx)], problem.edge_px, problem.occlusion_of(idx))
-    data = x[len(idx):] - problem.corr_target
+    r, _, _ = residuals(problem.obs, posed[0][idx], problem.edge_px, problem.occlusion_of(idx))
+    data = posed[0][problem.corr_idx] - problem.corr_target
     return float(_huber(np.einsum("ij,ij->i", r, r), problem.robust).mean()
                  + _huber(np.einsum("ij,ij->i", data, data), problem.robust).mean())
 
@@ -67,14 +72,7 @@ def scale_search(problem: DepthProblem, p: np.ndarray, scale: float, span: float
     point-to-plane residuals slide along the surface); the cost itself has its minimum at
     the true size (checked at the true pose of 0.9x and 1.1x hands)."""
     grid = np.clip(scale * np.linspace(1 - span, 1 + span, steps), *SCALE_LIMITS)
-    cost = np.array([size_cost(problem, p, s) for s in grid])
-    i = int(np.argmin(cost))
-    if 0 < i < steps - 1 and np.all(np.isfinite(cost[i - 1:i + 2])):
-        c0, c1, c2 = cost[i - 1:i + 2]
-        curv = c0 - 2 * c1 + c2
-        if curv > 0:
-            return float(np.clip(grid[i] + 0.5 * (c0 - c2) / curv * (grid[1] - grid[0]), grid[i - 1], grid[i + 1]))
-    return float(grid[i])
+    return _parabola_minimum(grid, np.array([size_cost(problem, p, s) for s in grid]))
 
 
 def refine_scale(problem: DepthProblem, p: np.ndarray, scale: float, iterations: int = 4):
@@ -115,6 +113,53 @@ def refine_scale(problem: DepthProblem, p: np.ndarray, scale: float, iterations:
         x[:26] = dofs.constrain(x[:26])
         x[26] = np.clip(x[26], *SCALE_LIMITS)
     return float(x[26]), x[:26]
+
+
+DIGIT_LIMITS = (0.85, 1.15)     # a digit's length relative to the (globally scaled) model
+
+
+def digit_search(problem: DepthProblem, p: np.ndarray, digit_scale: dict, span: float = 0.12,
+                 steps: int = 7) -> dict:
+    """Each digit's length factor minimising `size_cost` at pose p, one digit at a time with
+    the others as they are (`digit_scale`: the factors of `problem.model`, per digit of
+    dofs.DIGITS): a grid over [s − span, s + span], then a parabola as in `scale_search`.
+    A longer digit is posed as the posed one stretched about its base joint (exact for
+    skin moving with the digit alone, as `HandModel.scaled` stretches it), so the pool is
+    posed once. At the true pose of a hand with digits 0.93–1.05 the single-frame estimates
+    scatter by ±0.03 (±0.06 when each size tried pairs other hand pixels: all are tried
+    against the same ones), so a take uses the median over several frames."""
+    model, pool, scale = problem.model, problem.pool, problem.scale
+    a = kinematics.skinning_matrices(model, p)
+    pts, nrm, occ = posed_pool(model, p, pool, scale, a)
+    out = {}
+    for digit in dofs.DIGITS:
+        bones = digit_bones(digit)
+        head = a[bones[0]] @ np.append(model.bone_rest[bones[0], :3, 3], 1.0)
+        base = p[:3] + scale * (head - p[:3])                       # the digit's base, camera m
+        share = pool.weights[:, bones].sum(1)[:, None]               # (P,1) skin on this digit
+        occ_share = pool.occluder_weights[:, bones].sum(1)[:, None]
+        now = digit_scale[digit]
+        grid = np.clip(now + np.linspace(-span, span, steps), *DIGIT_LIMITS)
+        cost = np.empty(steps)
+        for i, s in enumerate(grid):
+            k = s / now - 1.0
+            stretched = (pts + k * share * (pts - base), nrm, occ + k * occ_share * (occ - base))
+            cost[i] = size_cost(problem, p, scale, stretched, pixels=0)
+        out[digit] = _parabola_minimum(grid, cost)
+    return out
+
+
+def _parabola_minimum(grid: np.ndarray, cost: np.ndarray) -> float:
+    """The minimum of a cost sampled on an even grid: the best point moved to the vertex of
+    the parabola through it and its neighbours (kept between them)."""
+    i = int(np.argmin(cost))
+    if 0 < i < len(grid) - 1 and np.all(np.isfinite(cost[i - 1:i + 2])):
+        c0, c1, c2 = cost[i - 1:i + 2]
+        curv = c0 - 2 * c1 + c2
+        if curv > 0:
+            return float(np.clip(grid[i] + 0.5 * (c0 - c2) / curv * (grid[1] - grid[0]),
+                                 grid[i - 1], grid[i + 1]))
+    return float(grid[i])
 
 
 def keypoint_scale(model: HandModel, kp: np.ndarray) -> float:

@@ -9,7 +9,7 @@ resolution z-buffer of it and marks points that face the camera and lie on top.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 
 import numpy as np
@@ -17,7 +17,7 @@ import scipy.sparse
 
 from . import dofs, kinematics
 from .camera import Intrinsics
-from .hand_model import HandModel
+from .hand_model import HandModel, stretch_digit_points
 
 # Visibility (z-buffer of occluder points), at the tracking resolution (<= 320 px wide):
 VIS_CELL = 3                  # px per z-buffer cell (about 5 mm at 0.45 m)
@@ -38,6 +38,20 @@ class SurfacePool:
                                   # (w = 0: rotation only), then the Q occluders; a point
                                   # has 2-3 bones, not B
     n_occluders: int = 0      # Q: evenly spaced skin points that z-buffer the visibility pass
+    occluder_rest: np.ndarray = None     # (Q,3) their rest positions, rig space, m
+    occluder_weights: np.ndarray = None  # (Q,B) their skin weights
+
+    def stretched(self, model: HandModel, digit_scale: dict) -> "SurfacePool":
+        """The same points on `model.scaled(1, digit_scale)` (model: the one this pool was
+        made from): positions moved with the skin, normals kept (a digit is stretched
+        evenly about its base, which turns no normal)."""
+        rest = stretch_digit_points(model, digit_scale, self.rest, self.weights)
+        occ = stretch_digit_points(model, digit_scale, self.occluder_rest, self.occluder_weights)
+        packed = _pack(rest, self.weights, 1.0)
+        posing = np.concatenate([packed, _pack(self.normals, self.weights, 0.0),
+                                 _pack(occ, self.occluder_weights, 1.0)])
+        return replace(self, rest=rest, packed=packed, packed_posing=scipy.sparse.csr_matrix(posing),
+                       occluder_rest=occ)
 
     @cached_property
     def digit_share(self) -> np.ndarray:
@@ -78,7 +92,7 @@ def make_pool(model: HandModel, per_part: int = 120, seed: int = 0) -> SurfacePo
     posing = np.concatenate([packed, _pack(normal[tri], weights, 0.0), _pack(occ_rest, occ_weights, 1.0)])
     return SurfacePool(rest=rest, weights=weights, normals=normal[tri], part=np.concatenate(parts),
                        packed=packed, packed_posing=scipy.sparse.csr_matrix(posing),
-                       n_occluders=len(occ_rest))
+                       n_occluders=len(occ_rest), occluder_rest=occ_rest, occluder_weights=occ_weights)
 
 
 def _occluders(model: HandModel, rng, spacing: float = OCCLUDER_SPACING):

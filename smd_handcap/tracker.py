@@ -17,7 +17,7 @@ import numpy as np
 
 from . import dofs, init, kinematics, segment
 from ._solver import solver
-from .calibration import SCALE_LIMITS, keypoint_scale, refine_scale, scale_search
+from .calibration import SCALE_LIMITS, digit_search, keypoint_scale, refine_scale, scale_search
 from .camera import Intrinsics
 from .hand_model import HandModel
 from .objective import DepthProblem
@@ -29,6 +29,7 @@ __all__ = ["FrameResult", "Tracker", "TrackerSettings", "track_take"]
 
 _PALM_ONLY = np.arange(dofs.N_PARAMS) < 6
 SETTLED_VOTES, SETTLED_SPREAD = 4, 0.01    # calibration ends early once the size is settled
+DIGIT_MIN_VOTES = 3             # a digit's length changes once it has this many votes
 SECOND_OPINION_MARGIN = 0.7     # a blob re-initialisation replaces a doubtful track this much better
 # one unit per parameter for step sizes and convergence: 1 mm, 1°
 PARAM_SCALE = np.where(dofs.IS_ANGLE, np.deg2rad(1.0), 0.001)
@@ -36,6 +37,7 @@ PARAM_SCALE = np.where(dofs.IS_ANGLE, np.deg2rad(1.0), 0.001)
 
 class Tracker:
     def __init__(self, model: HandModel, intrinsics: Intrinsics, settings: TrackerSettings | None = None):
+        self.base_model = model     # as given; `model` is it with the calibrated digit lengths
         self.model = model
         self.settings = s = settings or TrackerSettings()
         # large frames are tracked on every k-th pixel: 45 sample points need no more, and
@@ -44,7 +46,7 @@ class Tracker:
         k = self.stride
         self.intr = replace(intrinsics, width=-(-intrinsics.width // k), height=-(-intrinsics.height // k),
                             fx=intrinsics.fx / k, fy=intrinsics.fy / k, cx=intrinsics.cx / k, cy=intrinsics.cy / k)
-        self.pool = make_pool(model, per_part=s.pool_per_part, seed=s.seed)
+        self.pool = self.base_pool = make_pool(model, per_part=s.pool_per_part, seed=s.seed)
         self.sampler = Sampler(self.pool, model.n_bones, s.points_per_phalanx, s.palm_points,
                                s.stochastic, seed=s.seed)
         self.opt = self._make_optimiser()
@@ -52,6 +54,9 @@ class Tracker:
             model.keypoint_rest[dofs.KEYPOINT_NAMES.index("middle_tip")] - model.wrist))
         self.scale = 1.0
         self._scale_estimates: list[float] = []
+        self.digit_scale = {d: 1.0 for d in dofs.DIGITS}     # length factor per digit
+        self._digit_estimates: list[dict] = []        # one per digit vote frame
+        self._digit_votes = {d: [] for d in dofs.DIGITS}  # the kept ones, per digit
         self.params = None          # (26,) last good pose
         self.previous = None        # (26,) the pose before it
         self.frame = 0
@@ -214,15 +219,25 @@ class Tracker:
 
     @property
     def calibrating(self) -> bool:
-        """Still estimating the hand size: fewer votes than `calibrate_frames`, unless the
-        last `SETTLED_VOTES` all lie within `SETTLED_SPREAD` of their median (each vote costs
-        a size search, ~40 ms: a settled size need not be voted on further)."""
+        """Still estimating the hand's size or its digits' lengths (`_sizing`, `_digit_sizing`)."""
+        return not self._calibration_paused and (self._sizing or self._digit_sizing)
+
+    @property
+    def _sizing(self) -> bool:
+        """Fewer size votes than `calibrate_frames`, unless the last `SETTLED_VOTES` all lie
+        within `SETTLED_SPREAD` of their median (each vote costs a size search, ~40 ms: a
+        settled size need not be voted on further)."""
         votes = self._scale_estimates
-        if len(votes) >= self.settings.calibrate_frames or self._calibration_paused:
+        if len(votes) >= self.settings.calibrate_frames:
             return False
         last = votes[-SETTLED_VOTES:]
         return not (len(votes) >= 2 * SETTLED_VOTES
                     and max(abs(v - float(np.median(votes))) for v in last) < SETTLED_SPREAD)
+
+    @property
+    def _digit_sizing(self) -> bool:
+        """The size is known, fewer digit votes than `calibrate_digits`."""
+        return len(self._digit_estimates) < self.settings.calibrate_digits and bool(self._scale_estimates)
 
     def _segment(self, depth, p):
         """(observation of the hand around pose p, the skinning matrices at p (B,3,4), the
@@ -270,9 +285,16 @@ class Tracker:
         refined at that size (`refine_scale`), a finer search there; deterministic, on every
         visible model point and hand-pixel pairs (the stochastic 45-point objective is too
         noisy to separate size from pose). Only a clearly tracked frame votes; the scale is
-        the median of the votes."""
+        the median of the votes. Then, with the size fixed, each digit's length the same way
+        (`digit_search`), the median of its votes: a length voted on at a pose fitted with
+        a hand of the wrong size inherits the pose's error (a 0.9x hand's fingers came out
+        5 % long from the first frames, and right from its true poses)."""
         fit = problem.fit_report(p)
         if not (fit.rms < 0.006 and fit.explained > 0.8):
+            return
+        if not self._sizing:
+            if fit.rms < 0.005 and fit.coverage > 0.8 and fit.explained > 0.85:
+                self._digit_vote(problem, p)
             return
         s_new = scale_search(problem, p, self.scale)
         s_new, p_new = refine_scale(problem, p, s_new)          # the pose follows the new size
@@ -284,6 +306,31 @@ class Tracker:
             self._scale_estimates.append(float(np.clip(s_new, *SCALE_LIMITS)))
             self.scale = float(np.median(self._scale_estimates))
             problem.scale = self.scale
+
+    def _digit_vote(self, problem, p) -> None:
+        """Each digit's length at pose p (`digit_search`), kept for the digits that are
+        straight enough and seen enough to show their length; a digit's length is the
+        median of its votes once it has DIGIT_MIN_VOTES, shrunk towards 1 by `digit_gain`."""
+        s = self.settings
+        est = digit_search(problem, p, self.digit_scale)
+        seen = problem.pool.digit_share @ problem.sampler.visible
+        self._digit_estimates.append(est)
+        for i, d in enumerate(dofs.DIGITS):
+            distal = "ip_flex" if d == "thumb" else "pip_flex"
+            flex = p[dofs.PARAM_INDEX[f"{d}_mcp_flex"]] + p[dofs.PARAM_INDEX[f"{d}_{distal}"]]
+            if flex < np.deg2rad(s.digit_max_flex) and seen[i] > s.digit_min_seen:
+                self._digit_votes[d].append(est[d])
+        new = dict(self.digit_scale)
+        for d, votes in self._digit_votes.items():
+            if len(votes) >= DIGIT_MIN_VOTES:
+                new[d] = float(1.0 + s.digit_gain * (np.median(votes) - 1.0))
+        self._set_digit_scale(new)
+
+    def _set_digit_scale(self, digit_scale: dict) -> None:
+        """Use these digit lengths from now on: the model and its sample pool stretched."""
+        self.digit_scale = digit_scale
+        self.model = self.base_model.scaled(1.0, digit_scale)
+        self.pool = self.sampler.pool = self.base_pool.stretched(self.base_model, digit_scale)
 
     def _steps_from_curvature(self, problem, p) -> None:
         """Fresh SMD step sizes a share of a Gauss-Newton step at p. Near the optimum the

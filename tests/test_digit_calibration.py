@@ -1,0 +1,99 @@
+"""Per-digit length calibration: the stretched model and pool, the search, the votes."""
+import numpy as np
+import pytest
+
+from smd_handcap import dofs, kinematics, synth
+from smd_handcap.calibration import digit_search
+from smd_handcap.camera import Intrinsics
+from smd_handcap.default_hand import default_hand
+from smd_handcap.hand_model import digit_bones, stretch_digit_points
+from smd_handcap.sampling import make_pool, posed_pool
+from smd_handcap.tracker import Tracker, TrackerSettings
+
+LONG_INDEX = {"thumb": 1.0, "index": 1.1, "middle": 1.0, "ring": 1.0, "little": 0.92}
+
+
+@pytest.fixture(scope="module")
+def model():
+    return default_hand()
+
+
+def test_stretched_pool_lies_on_the_stretched_model(model):
+    """The pool moved with `SurfacePool.stretched` is the one `HandModel.scaled` implies:
+    its points are the stretched mesh's (as vertices move, so do points on them), and posed
+    at any pose they lie where the stretched model's skinning puts them."""
+    pool = make_pool(model, per_part=40)
+    longer = model.scaled(1.0, LONG_INDEX)
+    moved = pool.stretched(model, LONG_INDEX)
+    np.testing.assert_allclose(stretch_digit_points(model, LONG_INDEX, model.vertices,
+                                                    model.dense_weights()), longer.vertices)
+    p = synth.motion_params("grasp", 30)[20]
+    pts, _, occ = posed_pool(longer, p, moved)
+    direct = kinematics.skin_points(longer, p, moved.rest, moved.weights)
+    np.testing.assert_allclose(pts, direct, atol=1e-12)
+    base_pts = posed_pool(model, p, pool)[0]
+    on_index = np.isin(pool.part, digit_bones("index")[1:])
+    assert np.linalg.norm(pts[on_index] - base_pts[on_index], axis=1).min() > 1e-3   # it moved
+    stretched = digit_bones("index") + digit_bones("little")
+    untouched = pool.weights[:, stretched].sum(1) == 0
+    assert untouched.sum() > len(pool.part) / 2
+    np.testing.assert_allclose(pts[untouched], base_pts[untouched], atol=1e-12)       # they did not
+    assert len(occ) == pool.n_occluders
+
+
+def test_posed_stretch_matches_the_stretched_model(model):
+    """digit_search stretches the posed pool about the digit's posed base instead of posing
+    a stretched model: exact for the skin on the digit alone, close where it blends."""
+    pool = make_pool(model, per_part=40)
+    p = synth.motion_params("grasp", 30)[20]
+    a = kinematics.skinning_matrices(model, p)
+    pts = posed_pool(model, p, pool, 1.0, a)[0]
+    bones = digit_bones("index")
+    base = a[bones[0]] @ np.append(model.bone_rest[bones[0], :3, 3], 1.0)
+    share = pool.weights[:, bones].sum(1)[:, None]
+    approx = pts + 0.1 * share * (pts - base)
+    exact = posed_pool(model.scaled(1.0, {"index": 1.1}), p, pool.stretched(model, {"index": 1.1}))[0]
+    alone = share[:, 0] > 1 - 1e-9
+    np.testing.assert_allclose(approx[alone], exact[alone], atol=1e-9)
+    assert np.abs(approx - exact).max() < 0.002
+
+
+def test_digit_search_finds_a_long_and_a_short_finger_at_the_true_pose(model):
+    intr = Intrinsics.default(320, 240)
+    p = synth.motion_params("tap", 1)[0]                # open hand, fingers facing the camera
+    depth = synth.render_frame(model.scaled(1.0, LONG_INDEX), p, intr)
+    tracker = Tracker(model, intr)
+    problem = tracker._problem(tracker._segment(depth, p)[0])
+    found = digit_search(problem, p, {d: 1.0 for d in dofs.DIGITS})
+    # the size cost is shallow in a finger's length (only its tip's pixels tell): this
+    # frame's 1.1 index comes out 1.04, the 0.92 little finger 0.92
+    assert found["index"] > 1.02
+    assert found["little"] == pytest.approx(0.92, abs=0.03)
+    for d in ("middle", "ring"):
+        assert found[d] == pytest.approx(1.0, abs=0.035)
+    assert problem.model is tracker.model            # the search leaves the problem as it was
+
+
+def test_tracker_votes_digit_lengths_once_the_size_is_known(model, tmp_path):
+    from smd_handcap.take import Take
+    synth.synth_take(tmp_path, "tap", frames=8, width=320, height=240, seed=1, digit_scale=LONG_INDEX)
+    take = Take.open(tmp_path)
+    tracker = Tracker(model, take.intrinsics, TrackerSettings(calibrate_frames=2, calibrate_digits=4))
+    for frame in take.frames():
+        tracker.track(frame.depth)
+    assert len(tracker._scale_estimates) == 2 and len(tracker._digit_estimates) == 4
+    assert not tracker.calibrating
+    # every vote frame searched every digit; the tapping index (flexed) was not kept
+    assert np.median([e["index"] for e in tracker._digit_estimates]) > 1.03
+    assert tracker.digit_scale["little"] < 0.96
+    for d, votes in tracker._digit_votes.items():
+        expected = np.median(votes) if len(votes) >= 3 else 1.0
+        assert tracker.digit_scale[d] == pytest.approx(expected)
+    # the stretched model is the one tracked and reported
+    np.testing.assert_allclose(tracker.model.keypoint_rest,
+                               model.scaled(1.0, tracker.digit_scale).keypoint_rest)
+    assert tracker.base_model is model
+    off = Tracker(model, take.intrinsics, TrackerSettings(calibrate_frames=2))
+    for frame in take.frames(0, 4):
+        off.track(frame.depth)
+    assert off.model is model and not off._digit_estimates        # off by default
