@@ -36,16 +36,14 @@ def _dense_visibility(problem: DepthProblem, p: np.ndarray, posed=None, pixels=N
     return vis
 
 
-def size_cost(problem: DepthProblem, p: np.ndarray, scale: float, posed=None, pixels=None) -> float:
+def size_cost(problem: DepthProblem, p: np.ndarray, scale: float) -> float:
     """How badly a hand of `scale` at pose p explains the frame, both ways: the mean robust
     squared residual of the visible model points (model -> data) plus that of PAIRS hand
-    pixels paired with their nearest visible model point (data -> model), m². `posed`:
-    the pool posed at p and `scale` (posed_pool's three arrays), if already known."""
-    if posed is None:
-        posed = posed_pool(problem.model, p, problem.pool, scale)
+    pixels paired with their nearest visible model point (data -> model), m²."""
+    posed = posed_pool(problem.model, p, problem.pool, scale)
     saved = problem.scale
     problem.scale = scale
-    vis = _dense_visibility(problem, p, posed, pixels)
+    vis = _dense_visibility(problem, p, posed)
     problem.scale = saved
     idx = np.flatnonzero(vis)
     if len(idx) == 0 or len(problem.corr_idx) == 0:
@@ -118,35 +116,65 @@ def refine_scale(problem: DepthProblem, p: np.ndarray, scale: float, iterations:
 DIGIT_LIMITS = (0.85, 1.15)     # a digit's length relative to the (globally scaled) model
 
 
-def digit_search(problem: DepthProblem, p: np.ndarray, digit_scale: dict, span: float = 0.12,
-                 steps: int = 7) -> dict:
-    """Each digit's length factor minimising `size_cost` at pose p, one digit at a time with
-    the others as they are (`digit_scale`: the factors of `problem.model`, per digit of
-    dofs.DIGITS): a grid over [s − span, s + span], then a parabola as in `scale_search`.
-    A longer digit is posed as the posed one stretched about its base joint (exact for
-    skin moving with the digit alone, as `HandModel.scaled` stretches it), so the pool is
-    posed once. At the true pose of a hand with digits 0.93–1.05 the single-frame estimates
-    scatter by ±0.03 (±0.06 when each size tried pairs other hand pixels: all are tried
-    against the same ones), so a take uses the median over several frames."""
-    model, pool, scale = problem.model, problem.pool, problem.scale
-    a = kinematics.skinning_matrices(model, p)
-    pts, nrm, occ = posed_pool(model, p, pool, scale, a)
-    out = {}
-    for digit in dofs.DIGITS:
-        bones = digit_bones(digit)
-        head = a[bones[0]] @ np.append(model.bone_rest[bones[0], :3, 3], 1.0)
-        base = p[:3] + scale * (head - p[:3])                       # the digit's base, camera m
-        share = pool.weights[:, bones].sum(1)[:, None]               # (P,1) skin on this digit
-        occ_share = pool.occluder_weights[:, bones].sum(1)[:, None]
-        now = digit_scale[digit]
-        grid = np.clip(now + np.linspace(-span, span, steps), *DIGIT_LIMITS)
-        cost = np.empty(steps)
-        for i, s in enumerate(grid):
-            k = s / now - 1.0
-            stretched = (pts + k * share * (pts - base), nrm, occ + k * occ_share * (occ - base))
-            cost[i] = size_cost(problem, p, scale, stretched, pixels=0)
-        out[digit] = _parabola_minimum(grid, cost)
-    return out
+def refine_digits(problem: DepthProblem, p: np.ndarray, digit_scale: dict, base: HandModel,
+                  base_pool, iterations: int = 6):
+    """(digit_scale, params) after damped Gauss-Newton on the pose and each digit's length
+    together, the data pairs and visibility made anew at every iteration (a lengthening
+    finger takes up the hand pixels beyond its old tip). `problem`'s model and pool are
+    `base` and `base_pool` stretched by `digit_scale`; they are put back.
+    A digit's length moves every point on it away from its base (posed), so its Jacobian
+    column is share × (x − base) / length. Known limit: the true lengths are a minimum
+    (started there they stay), but from 1.0 a noise-free frame's 1.1 index stops at 1.03–1.04
+    (the hand pixels beyond a short index's tip are nearer the longer middle finger, and
+    pair with it), while a 0.92 little finger comes out 0.90–0.95. Measuring the data pairs
+    along the model's normals instead moved the minimum (1.1 -> 1.06)."""
+    saved = problem.model, problem.pool
+    ds = dict(digit_scale)
+    pose = np.array(p, float)
+    scale = problem.scale
+    damping = 1e-3
+    k = 26 + len(dofs.DIGITS)
+    for _ in range(iterations):
+        model, pool = base.scaled(1.0, ds), base_pool.stretched(base, ds)
+        problem.model, problem.pool = model, pool
+        vis = _dense_visibility(problem, pose, pixels=0)
+        idx = np.concatenate([np.flatnonzero(vis), problem.corr_idx])
+        n_model = int(vis.sum())
+        if n_model == 0:
+            break
+        balance = np.ones(len(idx))
+        balance[n_model:] = 0.3 * n_model / max(len(idx) - n_model, 1)
+        a = kinematics.skinning_matrices(model, pose)
+        x_t, jac = kinematics.skin_points_jacobian_t(model, pose, pool.rest[idx], pool.weights[idx])
+        t = pose[:3, None]
+        pts_t = t + scale * (x_t - t)                                 # (3,N) camera m
+        jac[3:] *= scale
+        cols = []
+        for digit in dofs.DIGITS:
+            bones = digit_bones(digit)
+            head = a[bones[0]] @ np.append(model.bone_rest[bones[0], :3, 3], 1.0)
+            foot = t[:, 0] + scale * (head - t[:, 0])
+            share = pool.weights[idx][:, bones].sum(1)
+            cols.append(share * (pts_t - foot[:, None]) / ds[digit])
+        jac = np.concatenate([jac, np.array(cols)], axis=0)           # (31,3,N)
+        pts = pts_t.T
+        r_m, matched, n = residuals(problem.obs, pts[:n_model], problem.edge_px,
+                                    problem.occlusion_of(idx[:n_model]))
+        r = np.concatenate([r_m, pts[n_model:] - problem.corr_target])
+        w = problem._robust_weights(r) * balance
+        jn = jac.transpose(2, 1, 0)
+        proj = np.where(matched[:, None, None], n[:, :, None] * n[:, None, :], np.diag([1.0, 1.0, 0.0]))
+        proj = np.concatenate([proj, np.broadcast_to(np.eye(3), (len(r) - n_model, 3, 3))])
+        hj = proj @ jn
+        jw = (jn * w[:, None, None]).reshape(-1, k)
+        h = jw.T @ hj.reshape(-1, k)
+        g = jw.T @ r.reshape(-1)
+        step = np.linalg.solve(h + damping * np.diag(np.diag(h) + 1e-12), -g)
+        pose = dofs.constrain(pose + step[:26])
+        for i, digit in enumerate(dofs.DIGITS):
+            ds[digit] = float(np.clip(ds[digit] + step[26 + i], *DIGIT_LIMITS))
+    problem.model, problem.pool = saved
+    return ds, pose
 
 
 def _parabola_minimum(grid: np.ndarray, cost: np.ndarray) -> float:

@@ -68,6 +68,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--deterministic", action="store_true",
                    help="deterministic surface sampling instead of stochastic")
     t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--digit-lengths", type=_positive_int, metavar="N",
+                   help="after the hand size, vote each digit's length over N frames (off by "
+                        "default: it helps hands whose finger proportions differ from the "
+                        "model's and costs matched ones a little; 16 is a good N)")
     t.add_argument("--side", choices=("right", "left"),
                    help="hand side of the built-in model (default right; must match --model)")
     t.add_argument("--model", metavar="MODEL.npz", help="a saved HandModel instead of the built-in hand")
@@ -222,6 +226,8 @@ def cmd_track(args) -> int:
                                seed=args.seed)
     if args.iterations:
         settings.iterations = args.iterations
+    if args.digit_lengths:
+        settings.calibrate_digits = args.digit_lengths
     meta = {"tool": "smd_handcap track", "take": str(take.root.resolve()), "take_frames": len(take),
             "model": model_name, "side": model.side, "init_keypoints": args.init_keypoints,
             "init_frame": init_frame if init_kp is not None else None,

@@ -58,16 +58,16 @@ class TrackerSettings:
                                       #   (later votes come from more curled, less certain poses):
                                       #   12 takes x 4 seeds 3.6 -> 3.4 mm, mismatched x 3 seeds
                                       #   4.4 -> 4.3 mm, and ~0.45 s less per take
-    calibrate_digits: int = 0         # then frames whose votes fix each digit's length (0: off;
-                                      #   off by default: on the ±6 % hands with the true digit
-                                      #   lengths given the tracker goes 4.8 -> 3.1 mm, 90 -> 98 %
-                                      #   < 20 mm, but the lengths voted at tracked poses scatter
-                                      #   by ±5 % (12 takes x 2 seeds with 8: mismatched 4.3 ->
-                                      #   4.1 mm, matched 3.4 -> 3.5-3.7 mm, behind worse)
-    digit_max_flex: float = 50.0      # deg: a digit votes while its two flexions sum to less
+    calibrate_digits: int = 0         # then frames whose votes fix each digit's length (0: off).
+                                      #   Off by default: with the true digit lengths given, the
+                                      #   ±6 % takes track at 3.1 instead of 4.8 mm (90 -> 98 %
+                                      #   < 20 mm), but the voted lengths are ±3 % off; with 16
+                                      #   votes (12 takes x 3 seeds) mismatched hands 4.32 ->
+                                      #   4.00 mm (94.4 -> 95.2 %), matched ones 3.39 -> 3.54 mm
+                                      #   (96.9 -> 96.4 %), median 30.4 -> 31.7 ms per frame
+    digit_max_flex: float = 30.0      # deg: a digit votes while its two flexions sum to less
     digit_min_seen: float = 0.3       # and this share of its points is visible (a straight
                                       #   finger facing the camera: ~0.45)
-    digit_gain: float = 1.0           # the length used: 1 + gain (median vote - 1)
     init_iterations: int = 60         # per hypothesis at (re-)initialisation
     init_closed: bool = True          # closed-hand hypotheses beside the open ones
     recover_fingers: bool = True      # after a loss, also try the last palm with digits curled / open

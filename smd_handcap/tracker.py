@@ -17,7 +17,7 @@ import numpy as np
 
 from . import dofs, init, kinematics, segment
 from ._solver import solver
-from .calibration import SCALE_LIMITS, digit_search, keypoint_scale, refine_scale, scale_search
+from .calibration import DIGIT_LIMITS, SCALE_LIMITS, refine_digits, keypoint_scale, refine_scale, scale_search
 from .camera import Intrinsics
 from .hand_model import HandModel
 from .objective import DepthProblem
@@ -308,22 +308,22 @@ class Tracker:
             problem.scale = self.scale
 
     def _digit_vote(self, problem, p) -> None:
-        """Each digit's length at pose p (`digit_search`), kept for the digits that are
-        straight enough and seen enough to show their length; a digit's length is the
-        median of its votes once it has DIGIT_MIN_VOTES, shrunk towards 1 by `digit_gain`."""
+        """Each digit's length refined with the pose at p (`refine_digits`), kept for the
+        digits straight enough and seen enough to show it (a finger curling away from the
+        camera comes out short: 0.85 for a true 1.0) and not stopped at a limit; a digit's
+        length is the median of its votes once it has DIGIT_MIN_VOTES."""
         s = self.settings
-        est = digit_search(problem, p, self.digit_scale)
+        est, _ = refine_digits(problem, p, self.digit_scale, self.base_model, self.base_pool)
         seen = problem.pool.digit_share @ problem.sampler.visible
         self._digit_estimates.append(est)
         for i, d in enumerate(dofs.DIGITS):
             distal = "ip_flex" if d == "thumb" else "pip_flex"
             flex = p[dofs.PARAM_INDEX[f"{d}_mcp_flex"]] + p[dofs.PARAM_INDEX[f"{d}_{distal}"]]
-            if flex < np.deg2rad(s.digit_max_flex) and seen[i] > s.digit_min_seen:
+            if (flex < np.deg2rad(s.digit_max_flex) and seen[i] > s.digit_min_seen
+                    and DIGIT_LIMITS[0] < est[d] < DIGIT_LIMITS[1]):
                 self._digit_votes[d].append(est[d])
-        new = dict(self.digit_scale)
-        for d, votes in self._digit_votes.items():
-            if len(votes) >= DIGIT_MIN_VOTES:
-                new[d] = float(1.0 + s.digit_gain * (np.median(votes) - 1.0))
+        new = {d: float(np.median(v)) if len(v) >= DIGIT_MIN_VOTES else self.digit_scale[d]
+               for d, v in self._digit_votes.items()}
         self._set_digit_scale(new)
 
     def _set_digit_scale(self, digit_scale: dict) -> None:

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from smd_handcap import dofs, kinematics, synth
-from smd_handcap.calibration import digit_search
+from smd_handcap.calibration import refine_digits
 from smd_handcap.camera import Intrinsics
 from smd_handcap.default_hand import default_hand
 from smd_handcap.hand_model import digit_bones, stretch_digit_points
@@ -42,8 +42,9 @@ def test_stretched_pool_lies_on_the_stretched_model(model):
 
 
 def test_posed_stretch_matches_the_stretched_model(model):
-    """digit_search stretches the posed pool about the digit's posed base instead of posing
-    a stretched model: exact for the skin on the digit alone, close where it blends."""
+    """refine_digits' Jacobian column: the posed pool stretched about the digit's posed
+    base is the stretched model posed, exactly for the skin on the digit alone, closely
+    where it blends."""
     pool = make_pool(model, per_part=40)
     p = synth.motion_params("grasp", 30)[20]
     a = kinematics.skinning_matrices(model, p)
@@ -58,20 +59,25 @@ def test_posed_stretch_matches_the_stretched_model(model):
     assert np.abs(approx - exact).max() < 0.002
 
 
-def test_digit_search_finds_a_long_and_a_short_finger_at_the_true_pose(model):
+def test_refine_digits_lengthens_a_long_and_shortens_a_short_finger(model):
+    """At the true pose of a noise-free frame: the long index comes out longer, the short
+    little finger shorter, the others about as they are (the index only part of the way:
+    see refine_digits), and the problem is left as it was."""
     intr = Intrinsics.default(320, 240)
-    p = synth.motion_params("tap", 1)[0]                # open hand, fingers facing the camera
+    p = synth.motion_params("tap", 20)[0]               # open hand, fingers facing the camera
     depth = synth.render_frame(model.scaled(1.0, LONG_INDEX), p, intr)
     tracker = Tracker(model, intr)
     problem = tracker._problem(tracker._segment(depth, p)[0])
-    found = digit_search(problem, p, {d: 1.0 for d in dofs.DIGITS})
-    # the size cost is shallow in a finger's length (only its tip's pixels tell): this
-    # frame's 1.1 index comes out 1.04, the 0.92 little finger 0.92
-    assert found["index"] > 1.02
-    assert found["little"] == pytest.approx(0.92, abs=0.03)
-    for d in ("middle", "ring"):
-        assert found[d] == pytest.approx(1.0, abs=0.035)
-    assert problem.model is tracker.model            # the search leaves the problem as it was
+    found, pose = refine_digits(problem, p, {d: 1.0 for d in dofs.DIGITS}, model, tracker.base_pool)
+    assert found["index"] > 1.025
+    assert found["little"] == pytest.approx(0.92, abs=0.025)
+    for d in ("thumb", "middle", "ring"):
+        assert found[d] == pytest.approx(1.0, abs=0.03)
+    assert np.abs(pose - p)[6:].max() < np.deg2rad(8)   # the pose stays near the truth
+    assert problem.model is tracker.model and problem.pool is tracker.pool
+    # started from the true lengths it stays there
+    again, _ = refine_digits(problem, p, LONG_INDEX, model, tracker.base_pool)
+    assert again["index"] == pytest.approx(1.1, abs=0.01)
 
 
 def test_tracker_votes_digit_lengths_once_the_size_is_known(model, tmp_path):
@@ -83,7 +89,7 @@ def test_tracker_votes_digit_lengths_once_the_size_is_known(model, tmp_path):
         tracker.track(frame.depth)
     assert len(tracker._scale_estimates) == 2 and len(tracker._digit_estimates) == 4
     assert not tracker.calibrating
-    # every vote frame searched every digit; the tapping index (flexed) was not kept
+    # every vote frame refined every digit; the tapping index (flexed) was not kept
     assert np.median([e["index"] for e in tracker._digit_estimates]) > 1.03
     assert tracker.digit_scale["little"] < 0.96
     for d, votes in tracker._digit_votes.items():
