@@ -14,7 +14,7 @@ import numpy as np
 from . import dofs, kinematics
 from .hand_model import HandModel, digit_bones
 from .objective import DepthProblem, residuals
-from .sampling import posed_pool
+from .sampling import SurfacePool, posed_pool
 
 SCALE_LIMITS = (0.8, 1.25)      # hand size relative to the model
 
@@ -73,41 +73,48 @@ def scale_search(problem: DepthProblem, p: np.ndarray, scale: float, span: float
     return _parabola_minimum(grid, np.array([size_cost(problem, p, s) for s in grid]))
 
 
+def _gauss_newton_step(problem: DepthProblem, pts: np.ndarray, jac: np.ndarray, idx: np.ndarray,
+                       n_model: int, damping: float = 1e-3) -> np.ndarray:
+    """A damped Gauss-Newton step (K,) for pool points `idx` at `pts (N,3)` m with Jacobian
+    `jac (K,3,N)`: the first `n_model` are visible model points (model -> data, point to
+    plane), the rest are `problem`'s data pairs (data -> model, point to point), the two
+    directions weighted equally: the first alone shrinks a hand into the silhouette, the
+    second alone grows it."""
+    k = jac.shape[0]
+    balance = np.ones(len(idx))
+    balance[n_model:] = 0.3 * n_model / max(len(idx) - n_model, 1)
+    r_m, matched, n = residuals(problem.obs, pts[:n_model], problem.edge_px,
+                                problem.occlusion_of(idx[:n_model]))
+    r = np.concatenate([r_m, pts[n_model:] - problem.corr_target])
+    w = problem._robust_weights(r) * balance
+    jn = jac.transpose(2, 1, 0)                                       # (N,3,K)
+    # H_E per point: n nᵀ where depth matched, diag(1,1,0) on background, I for data
+    proj = np.where(matched[:, None, None], n[:, :, None] * n[:, None, :], np.diag([1.0, 1.0, 0.0]))
+    proj = np.concatenate([proj, np.broadcast_to(np.eye(3), (len(r) - n_model, 3, 3))])
+    hj = proj @ jn                                                    # (N,3,K)
+    jw = (jn * w[:, None, None]).reshape(-1, k)
+    h = jw.T @ hj.reshape(-1, k)
+    g = jw.T @ r.reshape(-1)
+    return np.linalg.solve(h + damping * np.diag(np.diag(h) + 1e-12), -g)
+
+
 def refine_scale(problem: DepthProblem, p: np.ndarray, scale: float, iterations: int = 4):
     """(scale, params) after damped Gauss-Newton on pose + hand scale about the wrist, with
-    all visible pool points (model -> data) and as many hand pixels paired with their
-    nearest visible model point (data -> model), the two directions weighted equally: the
-    first alone shrinks the hand into the silhouette, the second alone grows it."""
+    all visible pool points and PAIRS hand pixels paired with their nearest visible model
+    point (`_gauss_newton_step`)."""
     model, pool = problem.model, problem.pool
     vis = _dense_visibility(problem, p)
     idx = np.concatenate([np.flatnonzero(vis), problem.corr_idx])
     n_model = int(vis.sum())
-    balance = np.ones(len(idx))
-    balance[n_model:] = 0.3 * n_model / max(len(idx) - n_model, 1)
     x = np.append(p, scale)
-    damping = 1e-3
     for _ in range(iterations):
         pose, s = x[:26], x[26]
         x_t, jac = kinematics.skin_points_jacobian_t(model, pose, pool.rest[idx], pool.weights[idx])
         t = pose[:3, None]
         offset = x_t - t
-        pts = (t + s * offset).T                                      # (N,3)
         jac[3:] *= s
         jac = np.concatenate([jac, offset[None]], axis=0)             # (27,3,N)
-        r_m, matched, n = residuals(problem.obs, pts[:n_model], problem.edge_px,
-                                    problem.occlusion_of(idx[:n_model]))
-        r = np.concatenate([r_m, pts[n_model:] - problem.corr_target])
-        w = problem._robust_weights(r) * balance
-        jn = jac.transpose(2, 1, 0)                                   # (N,3,27)
-        # H_E per point: n nᵀ where depth matched, diag(1,1,0) on background, I for data
-        proj = np.where(matched[:, None, None], n[:, :, None] * n[:, None, :], np.diag([1.0, 1.0, 0.0]))
-        proj = np.concatenate([proj, np.broadcast_to(np.eye(3), (len(r) - n_model, 3, 3))])
-        hj = proj @ jn                                                # (N,3,27)
-        jw = (jn * w[:, None, None]).reshape(-1, 27)
-        h = jw.T @ hj.reshape(-1, 27)
-        g = jw.T @ r.reshape(-1)
-        step = np.linalg.solve(h + damping * np.diag(np.diag(h) + 1e-12), -g)
-        x = x + step
+        x = x + _gauss_newton_step(problem, (t + s * offset).T, jac, idx, n_model)
         x[:26] = dofs.constrain(x[:26])
         x[26] = np.clip(x[26], *SCALE_LIMITS)
     return float(x[26]), x[:26]
@@ -117,7 +124,7 @@ DIGIT_LIMITS = (0.85, 1.15)     # a digit's length relative to the (globally sca
 
 
 def refine_digits(problem: DepthProblem, p: np.ndarray, digit_scale: dict, base: HandModel,
-                  base_pool, iterations: int = 6):
+                  base_pool: SurfacePool, iterations: int = 6):
     """(digit_scale, params) after damped Gauss-Newton on the pose and each digit's length
     together, the data pairs and visibility made anew at every iteration (a lengthening
     finger takes up the hand pixels beyond its old tip). `problem`'s model and pool are
@@ -132,8 +139,6 @@ def refine_digits(problem: DepthProblem, p: np.ndarray, digit_scale: dict, base:
     ds = dict(digit_scale)
     pose = np.array(p, float)
     scale = problem.scale
-    damping = 1e-3
-    k = 26 + len(dofs.DIGITS)
     for _ in range(iterations):
         model, pool = base.scaled(1.0, ds), base_pool.stretched(base, ds)
         problem.model, problem.pool = model, pool
@@ -142,8 +147,6 @@ def refine_digits(problem: DepthProblem, p: np.ndarray, digit_scale: dict, base:
         n_model = int(vis.sum())
         if n_model == 0:
             break
-        balance = np.ones(len(idx))
-        balance[n_model:] = 0.3 * n_model / max(len(idx) - n_model, 1)
         a = kinematics.skinning_matrices(model, pose)
         x_t, jac = kinematics.skin_points_jacobian_t(model, pose, pool.rest[idx], pool.weights[idx])
         t = pose[:3, None]
@@ -157,19 +160,7 @@ def refine_digits(problem: DepthProblem, p: np.ndarray, digit_scale: dict, base:
             share = pool.weights[idx][:, bones].sum(1)
             cols.append(share * (pts_t - foot[:, None]) / ds[digit])
         jac = np.concatenate([jac, np.array(cols)], axis=0)           # (31,3,N)
-        pts = pts_t.T
-        r_m, matched, n = residuals(problem.obs, pts[:n_model], problem.edge_px,
-                                    problem.occlusion_of(idx[:n_model]))
-        r = np.concatenate([r_m, pts[n_model:] - problem.corr_target])
-        w = problem._robust_weights(r) * balance
-        jn = jac.transpose(2, 1, 0)
-        proj = np.where(matched[:, None, None], n[:, :, None] * n[:, None, :], np.diag([1.0, 1.0, 0.0]))
-        proj = np.concatenate([proj, np.broadcast_to(np.eye(3), (len(r) - n_model, 3, 3))])
-        hj = proj @ jn
-        jw = (jn * w[:, None, None]).reshape(-1, k)
-        h = jw.T @ hj.reshape(-1, k)
-        g = jw.T @ r.reshape(-1)
-        step = np.linalg.solve(h + damping * np.diag(np.diag(h) + 1e-12), -g)
+        step = _gauss_newton_step(problem, pts_t.T, jac, idx, n_model)
         pose = dofs.constrain(pose + step[:26])
         for i, digit in enumerate(dofs.DIGITS):
             ds[digit] = float(np.clip(ds[digit] + step[26 + i], *DIGIT_LIMITS))

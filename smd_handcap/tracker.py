@@ -17,7 +17,8 @@ import numpy as np
 
 from . import dofs, init, kinematics, segment
 from ._solver import solver
-from .calibration import DIGIT_LIMITS, SCALE_LIMITS, refine_digits, keypoint_scale, refine_scale, scale_search
+from .calibration import (DIGIT_LIMITS, SCALE_LIMITS, keypoint_scale, refine_digits, refine_scale,
+                          scale_search)
 from .camera import Intrinsics
 from .hand_model import HandModel
 from .objective import DepthProblem
@@ -285,10 +286,10 @@ class Tracker:
         refined at that size (`refine_scale`), a finer search there; deterministic, on every
         visible model point and hand-pixel pairs (the stochastic 45-point objective is too
         noisy to separate size from pose). Only a clearly tracked frame votes; the scale is
-        the median of the votes. Then, with the size fixed, each digit's length the same way
-        (`digit_search`), the median of its votes: a length voted on at a pose fitted with
-        a hand of the wrong size inherits the pose's error (a 0.9x hand's fingers came out
-        5 % long from the first frames, and right from its true poses)."""
+        the median of the votes. Then, with the size fixed and if asked for
+        (`calibrate_digits`), each digit's length (`_digit_vote`): voted on alongside the
+        size, at poses fitted with a hand of the wrong size, a 0.9x hand's fingers came out
+        5 % long (and right at its true poses)."""
         fit = problem.fit_report(p)
         if not (fit.rms < 0.006 and fit.explained > 0.8):
             return
@@ -324,7 +325,8 @@ class Tracker:
                 self._digit_votes[d].append(est[d])
         new = {d: float(np.median(v)) if len(v) >= DIGIT_MIN_VOTES else self.digit_scale[d]
                for d, v in self._digit_votes.items()}
-        self._set_digit_scale(new)
+        if new != self.digit_scale:
+            self._set_digit_scale(new)
 
     def _set_digit_scale(self, digit_scale: dict) -> None:
         """Use these digit lengths from now on: the model and its sample pool stretched."""
