@@ -95,6 +95,32 @@ def accuracy_table(frames: int, resolutions, motions, mismatched: bool):
     return rows
 
 
+def run_to_run(frames: int, resolutions, motions, seeds=(1, 2)):
+    """The matched takes again with other tracker seeds (the sample draws): tracking is
+    path-dependent, one seed's row can be a few mm and many frames away from another's."""
+    print(f"\nRun to run: matched takes with tracker seeds 0 (above), {', '.join(map(str, seeds))}"
+          " (mean mm / % frames < 20 mm)")
+    for w, h in resolutions:
+        for motion in motions:
+            cells = []
+            for seed in seeds:
+                m = run(take_path(motion, w, h, frames), TrackerSettings(seed=seed))
+                cells.append(f"{m['mean']:5.1f} / {m['under20']:5.1f}")
+            print(f"{motion + f' {w}x{h}':34s} " + "   ".join(cells), flush=True)
+
+
+def digit_lengths(frames: int, motions, votes: int = 0):
+    """The ±6 % finger takes and the matched ones without per-digit length calibration
+    (`calibrate_digits=0`): what it gains where the proportions differ, what it costs
+    where they do not (compare with the rows above)."""
+    print(f"\nWithout per-digit lengths (calibrate_digits={votes}, 320x240)")
+    print(HEADER)
+    for label, kw in (("fingers ±6%", dict(perturb=0.06)), ("matched", {})):
+        for motion in motions:
+            m = run(take_path(motion, 320, 240, frames, **kw), TrackerSettings(calibrate_digits=votes))
+            print(row(f"{motion} {label}", m), flush=True)
+
+
 def baselines(frames: int):
     """The paper's comparison (§5.2, Table 1) on one grasp take: same tracker, other optimisers."""
     path = take_path("grasp", 320, 240, max(frames, 30))
@@ -151,6 +177,8 @@ def main(argv=None):
         accuracy_table(30, [(320, 240)], motions, mismatched=False)
     else:
         accuracy_table(args.frames, [(320, 240), (640, 480)], motions, mismatched=True)
+        run_to_run(args.frames, [(320, 240), (640, 480)], motions)
+        digit_lengths(args.frames, motions)
         memory(args.frames)
         if not args.no_baselines:
             baselines(20)

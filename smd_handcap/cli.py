@@ -26,14 +26,22 @@ class CliError(Exception):
 
 # ----- argument types ----------------------------------------------------------------------
 
-def _positive_int(text: str) -> int:
+def _whole_number(text: str, least: int) -> int:
     try:
         v = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {v}")
+    if v < least:
+        raise argparse.ArgumentTypeError(f"must be >= {least}, got {v}")
     return v
+
+
+def _positive_int(text: str) -> int:
+    return _whole_number(text, 1)
+
+
+def _non_negative_int(text: str) -> int:
+    return _whole_number(text, 0)
 
 
 def _float_in(lo: float, lo_open: bool):
@@ -68,10 +76,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--deterministic", action="store_true",
                    help="deterministic surface sampling instead of stochastic")
     t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--digit-lengths", type=_positive_int, metavar="N",
-                   help="after the hand size, vote each digit's length over N frames (off by "
-                        "default: it helps hands whose finger proportions differ from the "
-                        "model's and costs matched ones a little; 16 is a good N)")
+    t.add_argument("--digit-lengths", type=_non_negative_int, metavar="N",
+                   help="after the hand size, vote each digit's length over N frames "
+                        "(default 16; 0: the model's proportions as they are)")
     t.add_argument("--side", choices=("right", "left"),
                    help="hand side of the built-in model (default right; must match --model)")
     t.add_argument("--model", metavar="MODEL.npz", help="a saved HandModel instead of the built-in hand")
@@ -226,7 +233,7 @@ def cmd_track(args) -> int:
                                seed=args.seed)
     if args.iterations:
         settings.iterations = args.iterations
-    if args.digit_lengths:
+    if args.digit_lengths is not None:
         settings.calibrate_digits = args.digit_lengths
     meta = {"tool": "smd_handcap track", "take": str(take.root.resolve()), "take_frames": len(take),
             "model": model_name, "side": model.side, "init_keypoints": args.init_keypoints,

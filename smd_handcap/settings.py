@@ -58,13 +58,13 @@ class TrackerSettings:
                                       #   (later votes come from more curled, less certain poses):
                                       #   12 takes x 4 seeds 3.6 -> 3.4 mm, mismatched x 3 seeds
                                       #   4.4 -> 4.3 mm, and ~0.45 s less per take
-    calibrate_digits: int = 0         # then frames whose votes fix each digit's length (0: off).
-                                      #   Off by default: with the true digit lengths given, the
-                                      #   ±6 % takes track at 3.1 instead of 4.8 mm (90 -> 98 %
-                                      #   < 20 mm), but the voted lengths are ±3 % off; with 16
-                                      #   votes (12 takes x 3 seeds) mismatched hands 4.32 ->
-                                      #   4.00 mm (94.4 -> 95.2 %), matched ones 3.39 -> 3.54 mm
-                                      #   (96.9 -> 96.4 %), median 30.4 -> 31.7 ms per frame
+    calibrate_digits: int = 16        # then frames whose votes fix each digit's length (0: off):
+                                      #   the ±6 % takes track at 3.1 instead of 4.8 mm (90 -> 98 %
+                                      #   < 20 mm) with the true lengths given; voted (12 takes x
+                                      #   3 seeds) mismatched hands 4.32 -> 4.06 mm (94.4 -> 95.8 %),
+                                      #   matched 3.39 -> 3.41 mm (96.9 -> 97.2 %); 8 votes: fewer
+                                      #   gains. Each vote ~75 ms (median per frame +1-2 ms on
+                                      #   60-frame takes, none on long ones)
     digit_max_flex: float = 30.0      # deg: a digit votes while its two flexions sum to less
     digit_min_seen: float = 0.3       # and this share of its points is visible (a straight
                                       #   finger facing the camera: ~0.45)

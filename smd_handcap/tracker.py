@@ -312,8 +312,14 @@ class Tracker:
         """Each digit's length refined with the pose at p (`refine_digits`), kept for the
         digits straight enough and seen enough to show it (a finger curling away from the
         camera comes out short: 0.85 for a true 1.0) and not stopped at a limit; a digit's
-        length is the median of its votes once it has DIGIT_MIN_VOTES."""
+        length is the median of its votes once it has DIGIT_MIN_VOTES. Only a hand whose
+        palm faces the camera votes: seen from the back, fingers bending away show their
+        tips at a grazing angle, and the lengths came out up to 6 % short (back-of-hand
+        takes 4.2 -> 6.2 mm with those votes); a frame that does not vote still counts."""
         s = self.settings
+        if not init.palm_faces_camera(self.model, p):
+            self._digit_estimates.append({})
+            return
         est, _ = refine_digits(problem, p, self.digit_scale, self.base_model, self.base_pool)
         seen = problem.pool.digit_share @ problem.sampler.visible
         self._digit_estimates.append(est)

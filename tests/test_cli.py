@@ -101,7 +101,7 @@ def test_score_prints_the_numbers(tracked, take, capsys):
 
 def test_track_prints_progress_and_summary(take, tmp_path, capsys):
     assert main(["track", str(take), "--out", str(tmp_path / "r.npz"), "--deterministic",
-                 "--iterations", "5", "--seed", "3", "--digit-lengths", "2"]) == 0
+                 "--iterations", "5", "--seed", "3", "--digit-lengths", "0"]) == 0
     cap = capsys.readouterr()
     assert re.search(rf"tracked {FRAMES} frames, lost \d+, median \d+ ms per frame, [\d.]+ fps",
                      cap.out), cap.out
@@ -110,7 +110,7 @@ def test_track_prints_progress_and_summary(take, tmp_path, capsys):
         meta = json.loads(str(z["meta"]))
         assert z["iterations"].dtype.kind == "i" and (z["iterations"][z["lost"]] >= 0).all()
     assert meta["settings"]["stochastic"] is False and meta["settings"]["iterations"] == 5
-    assert meta["settings"]["seed"] == 3 and meta["settings"]["calibrate_digits"] == 2
+    assert meta["settings"]["seed"] == 3 and meta["settings"]["calibrate_digits"] == 0
 
 
 def _init_file(path, frame, kps):
@@ -211,7 +211,8 @@ def test_saved_model_and_side_check(take, tmp_path, capsys):
 @pytest.mark.parametrize("argv", [["track"], ["track", "T"], ["nope"], [],
                                   ["synth", "o", "--frames", "0"],
                                   ["synth", "o", "--hand-scale", "-1"],
-                                  ["track", "T", "--out", "r.npz", "--optimiser", "adam"]])
+                                  ["track", "T", "--out", "r.npz", "--optimiser", "adam"],
+                                  ["track", "T", "--out", "r.npz", "--digit-lengths", "-1"]])
 def test_bad_usage_exits_2(argv, capsys):
     assert main(argv) == 2
     assert "usage:" in capsys.readouterr().err

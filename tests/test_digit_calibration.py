@@ -99,7 +99,20 @@ def test_tracker_votes_digit_lengths_once_the_size_is_known(model, tmp_path):
     np.testing.assert_allclose(tracker.model.keypoint_rest,
                                model.scaled(1.0, tracker.digit_scale).keypoint_rest)
     assert tracker.base_model is model
-    off = Tracker(model, take.intrinsics, TrackerSettings(calibrate_frames=2))
+    off = Tracker(model, take.intrinsics, TrackerSettings(calibrate_frames=2, calibrate_digits=0))
     for frame in take.frames(0, 4):
         off.track(frame.depth)
-    assert off.model is model and not off._digit_estimates        # off by default
+    assert off.model is model and not off._digit_estimates
+
+
+def test_a_hand_seen_from_the_back_does_not_vote(model, tmp_path):
+    from smd_handcap import init
+    from smd_handcap.take import Take
+    synth.synth_take(tmp_path, "behind", frames=6, width=320, height=240, seed=1)
+    take = Take.open(tmp_path)
+    tracker = Tracker(model, take.intrinsics, TrackerSettings(calibrate_frames=2, calibrate_digits=3))
+    for frame in take.frames():
+        r = tracker.track(frame.depth)
+    assert not init.palm_faces_camera(model, r.params)
+    assert len(tracker._digit_estimates) == 3 and tracker._digit_estimates == [{}, {}, {}]
+    assert tracker.model is model
