@@ -10,31 +10,38 @@ import dataclasses
 import bpy
 from bpy.props import BoolProperty, FloatProperty, IntProperty
 
+from ..smd_handcap.settings import TrackerSettings
+
 ADDON = __package__.rpartition(".")[0]      # the extension's root package
+CORE = TrackerSettings()                    # the defaults come from the core, never restated
 
 
 class SMDHAND_AddonPreferences(bpy.types.AddonPreferences):
     bl_idname = ADDON
 
     points_per_phalanx: IntProperty(
-        name="Points per Phalanx", default=2, min=1, max=64,
+        name="Points per Phalanx", default=CORE.points_per_phalanx, min=1, max=64,
         description="Surface sample points drawn on each finger bone per iteration")
     palm_points: IntProperty(
-        name="Palm Points", default=15, min=1, max=256,
+        name="Palm Points", default=CORE.palm_points, min=1, max=256,
         description="Surface sample points drawn on the palm per iteration")
     iterations: IntProperty(
-        name="Iterations per Frame", default=40, min=1, max=5000,
+        name="Iterations per Frame", default=CORE.iterations, min=1, max=5000,
         description="Optimiser iterations spent on each frame")
     mu: FloatProperty(
-        name="Meta Step (μ)", default=0.03, min=0.0, soft_max=1.0, precision=3,
+        name="Meta Step (μ)", default=CORE.mu, min=0.0, soft_max=1.0, precision=3,
         description="SMD meta step size μ, normalised per parameter (Bray et al. 2005 use about 0.09; 0.03 tracks best in the benchmark)")
     lam: FloatProperty(
-        name="Decay (λ)", default=1.0, min=0.0, max=1.0, precision=3,
+        name="Decay (λ)", default=CORE.lam, min=0.0, max=1.0, precision=3,
         description="SMD decay λ of the gain vector, 0 to 1 (paper: close to 1)")
     stochastic: BoolProperty(
-        name="Stochastic Sampling", default=True,
+        name="Stochastic Sampling", default=CORE.stochastic,
         description="Draw new surface points every iteration (SMD); off: a fixed point set")
-    seed: IntProperty(name="Seed", default=0, min=0, description="Random seed of the sampling")
+    seed: IntProperty(name="Seed", default=CORE.seed, min=0, description="Random seed of the sampling")
+    calibrate_digits: IntProperty(
+        name="Digit Length Frames", default=CORE.calibrate_digits, min=0, max=1000,
+        description="Frames, after the hand size, over which each finger's length is measured "
+                    "(0: the rig's proportions as they are)")
     use_filter: BoolProperty(
         name="Smooth Before Bake", default=True,
         description="Smooth the solved motion with the adaptive filter before baking")
@@ -57,6 +64,8 @@ class SMDHAND_AddonPreferences(bpy.types.AddonPreferences):
         col.prop(self, "iterations")
         col.prop(self, "mu")
         col.prop(self, "lam")
+        col = layout.column(heading="Calibration")
+        col.prop(self, "calibrate_digits")
         col = layout.column(heading="Bake")
         col.prop(self, "use_filter")
         sub = col.row()
@@ -72,8 +81,8 @@ def get(context=None) -> SMDHAND_AddonPreferences | None:
     return addon.preferences if addon else None
 
 
-DEFAULTS = {"points_per_phalanx": 2, "palm_points": 15, "iterations": 40, "mu": 0.03,
-            "lam": 1.0, "stochastic": True, "seed": 0}
+DEFAULTS = {k: getattr(CORE, k) for k in ("points_per_phalanx", "palm_points", "iterations", "mu",
+                                         "lam", "stochastic", "seed", "calibrate_digits")}
 
 
 def tracker_kwargs(context=None, **overrides) -> dict:
@@ -86,7 +95,6 @@ def tracker_kwargs(context=None, **overrides) -> dict:
 
 def tracker_settings(context=None, **overrides):
     """A core `TrackerSettings` from the preferences (unknown fields are dropped)."""
-    from ..smd_handcap.tracker import TrackerSettings
     known = {f.name for f in dataclasses.fields(TrackerSettings)}
     return TrackerSettings(**{k: v for k, v in tracker_kwargs(context, **overrides).items()
                               if k in known})
