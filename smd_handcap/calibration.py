@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import dofs, kinematics
-from .hand_model import HandModel, digit_bones
+from .hand_model import HandModel
 from .objective import DepthProblem, residuals
 from .sampling import SurfacePool, posed_pool
 
@@ -154,7 +154,7 @@ def refine_digits(problem: DepthProblem, p: np.ndarray, digit_scale: dict, base:
         jac[3:] *= scale
         cols = []
         for digit in dofs.DIGITS:
-            bones = digit_bones(digit)
+            bones = dofs.digit_bones(digit)
             head = a[bones[0]] @ np.append(model.bone_rest[bones[0], :3, 3], 1.0)
             foot = t[:, 0] + scale * (head - t[:, 0])
             share = pool.weights[idx][:, bones].sum(1)

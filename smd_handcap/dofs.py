@@ -81,6 +81,11 @@ MODEL_BONES: tuple[str, ...] = ("palm",) + tuple(
 BONE_INDEX = {name: i for i, name in enumerate(MODEL_BONES)}
 N_BONES = len(MODEL_BONES)
 
+
+def digit_bones(digit: str) -> list[int]:
+    """Indices of the three bones of one digit ('thumb', 'index', ...), base first."""
+    return [BONE_INDEX[f"{digit}{k}"] for k in (1, 2, 3)]
+
 # Elemental joint rotations, applied left to right in each bone's rest frame:
 # (bone, kind, parameter name, factor). `kind` selects how the axis is derived from the
 # rig's geometry (hand_model.derive_dof_axes).

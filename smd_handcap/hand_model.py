@@ -148,7 +148,7 @@ def _scale_digits(model: HandModel, digit_scale: dict) -> HandModel:
     kps = model.keypoint_rest.copy()
     length = model.bone_length.copy()
     for digit, s in digit_scale.items():
-        bones = digit_bones(digit)
+        bones = dofs.digit_bones(digit)
         base = model.bone_rest[bones[0], :3, 3]
         rest[bones, :3, 3] = base + s * (model.bone_rest[bones, :3, 3] - base)
         length[bones] *= s
@@ -158,18 +158,13 @@ def _scale_digits(model: HandModel, digit_scale: dict) -> HandModel:
     return replace(model, bone_rest=rest, vertices=verts, keypoint_rest=kps, bone_length=length)
 
 
-def digit_bones(digit: str) -> list[int]:
-    """The three bones of a digit ('thumb', 'index', ...), base first."""
-    return [dofs.BONE_INDEX[f"{digit}{k}"] for k in (1, 2, 3)]
-
-
 def stretch_digit_points(model: HandModel, digit_scale: dict, points: np.ndarray,
                          weights: np.ndarray) -> np.ndarray:
     """Rest points (N,3) m with skin weights (N,B) moved as `model.scaled(1, digit_scale)`
     moves its vertices: away from each digit's base by (scale − 1) × their weight on it."""
     out = points.copy()
     for digit, s in digit_scale.items():
-        bones = digit_bones(digit)
+        bones = dofs.digit_bones(digit)
         base = model.bone_rest[bones[0], :3, 3]
         share = weights[:, bones].sum(axis=1, keepdims=True)     # (N,1)
         out += share * (s - 1.0) * (points - base)

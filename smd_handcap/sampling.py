@@ -56,8 +56,7 @@ class SurfacePool:
     @cached_property
     def digit_share(self) -> np.ndarray:
         """(5,P) rows averaging a per-point mask over each digit's points (dofs.DIGITS order)."""
-        bones = [[dofs.BONE_INDEX[f"{d}{k}"] for k in (1, 2, 3)] for d in dofs.DIGITS]
-        masks = np.array([np.isin(self.part, b) for b in bones], float)
+        masks = np.array([np.isin(self.part, dofs.digit_bones(d)) for d in dofs.DIGITS], float)
         return masks / masks.sum(1, keepdims=True)
 
 

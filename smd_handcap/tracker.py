@@ -215,7 +215,7 @@ class Tracker:
         if self.previous is None:
             return self.params
         s = self.settings
-        gain = np.where(np.arange(dofs.N_PARAMS) < 6, s.prediction_palm, s.prediction)
+        gain = np.where(_PALM_ONLY, s.prediction_palm, s.prediction)
         return dofs.constrain(self.params + gain * (self.params - self.previous))
 
     @property

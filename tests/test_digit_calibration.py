@@ -6,7 +6,7 @@ from smd_handcap import dofs, kinematics, synth
 from smd_handcap.calibration import refine_digits
 from smd_handcap.camera import Intrinsics
 from smd_handcap.default_hand import default_hand
-from smd_handcap.hand_model import digit_bones, stretch_digit_points
+from smd_handcap.hand_model import stretch_digit_points
 from smd_handcap.sampling import make_pool, posed_pool
 from smd_handcap.tracker import Tracker, TrackerSettings
 
@@ -32,9 +32,9 @@ def test_stretched_pool_lies_on_the_stretched_model(model):
     direct = kinematics.skin_points(longer, p, moved.rest, moved.weights)
     np.testing.assert_allclose(pts, direct, atol=1e-12)
     base_pts = posed_pool(model, p, pool)[0]
-    on_index = np.isin(pool.part, digit_bones("index")[1:])
+    on_index = np.isin(pool.part, dofs.digit_bones("index")[1:])
     assert np.linalg.norm(pts[on_index] - base_pts[on_index], axis=1).min() > 1e-3   # it moved
-    stretched = digit_bones("index") + digit_bones("little")
+    stretched = dofs.digit_bones("index") + dofs.digit_bones("little")
     untouched = pool.weights[:, stretched].sum(1) == 0
     assert untouched.sum() > len(pool.part) / 2
     np.testing.assert_allclose(pts[untouched], base_pts[untouched], atol=1e-12)       # they did not
@@ -49,7 +49,7 @@ def test_posed_stretch_matches_the_stretched_model(model):
     p = synth.motion_params("grasp", 30)[20]
     a = kinematics.skinning_matrices(model, p)
     pts = posed_pool(model, p, pool, 1.0, a)[0]
-    bones = digit_bones("index")
+    bones = dofs.digit_bones("index")
     base = a[bones[0]] @ np.append(model.bone_rest[bones[0], :3, 3], 1.0)
     share = pool.weights[:, bones].sum(1)[:, None]
     approx = pts + 0.1 * share * (pts - base)
