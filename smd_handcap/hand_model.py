@@ -58,9 +58,13 @@ class HandModel:
         return self.bone_rest[0, :3, 3]
 
     def dense_weights(self) -> np.ndarray:
-        """(V,B) skin weights as a dense matrix."""
-        w = np.zeros((len(self.vertices), self.n_bones))
-        np.add.at(w, (np.arange(len(self.vertices))[:, None], self.skin_bones), self.skin_weights)
+        """(V,B) skin weights as a dense matrix (read-only, made once per model)."""
+        w = self.__dict__.get("_dense_weights")
+        if w is None:
+            w = np.zeros((len(self.vertices), self.n_bones))
+            np.add.at(w, (np.arange(len(self.vertices))[:, None], self.skin_bones), self.skin_weights)
+            w.flags.writeable = False
+            object.__setattr__(self, "_dense_weights", w)       # frozen: a cache, not a field
         return w
 
     def triangle_part(self) -> np.ndarray:
@@ -135,7 +139,8 @@ class HandModel:
         verts = w + scale * (self.vertices - w)
         kps = w + scale * (self.keypoint_rest - w)
         length = self.bone_length * scale
-        model = replace(self, bone_rest=rest, vertices=verts, keypoint_rest=kps, bone_length=length)
+        model = _same_skin(replace(self, bone_rest=rest, vertices=verts, keypoint_rest=kps,
+                                   bone_length=length), self)
         if digit_scale:
             model = _scale_digits(model, digit_scale)
         return model
@@ -155,7 +160,14 @@ def _scale_digits(model: HandModel, digit_scale: dict) -> HandModel:
         on = np.isin(model.keypoint_bone, bones)
         kps[on] = base + s * (model.keypoint_rest[on] - base)
     verts = stretch_digit_points(model, digit_scale, model.vertices, model.dense_weights())
-    return replace(model, bone_rest=rest, vertices=verts, keypoint_rest=kps, bone_length=length)
+    return _same_skin(replace(model, bone_rest=rest, vertices=verts, keypoint_rest=kps,
+                              bone_length=length), model)
+
+
+def _same_skin(model: HandModel, source: HandModel) -> HandModel:
+    """`model`, a resized copy of `source`, sharing its dense skin weights (the same skin)."""
+    object.__setattr__(model, "_dense_weights", source.dense_weights())
+    return model
 
 
 def stretch_digit_points(model: HandModel, digit_scale: dict, points: np.ndarray,

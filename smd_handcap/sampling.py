@@ -47,11 +47,15 @@ class SurfacePool:
         evenly about its base, which turns no normal)."""
         rest = stretch_digit_points(model, digit_scale, self.rest, self.weights)
         occ = stretch_digit_points(model, digit_scale, self.occluder_rest, self.occluder_weights)
-        packed = _pack(rest, self.weights, 1.0)
-        posing = np.concatenate([packed, _pack(self.normals, self.weights, 0.0),
-                                 _pack(occ, self.occluder_weights, 1.0)])
-        return replace(self, rest=rest, packed=packed, packed_posing=scipy.sparse.csr_matrix(posing),
-                       occluder_rest=occ)
+        out = replace(self, rest=rest, packed=_pack(rest, self.weights, 1.0), occluder_rest=occ,
+                      packed_posing=self._posing_layout.matrix(rest, occ))
+        for same in ("digit_share", "_posing_layout"):      # parts and weights are unchanged
+            out.__dict__[same] = getattr(self, same)
+        return out
+
+    @cached_property
+    def _posing_layout(self) -> "_PosingLayout":
+        return _PosingLayout(self.weights, self.normals, self.occluder_weights)
 
     @cached_property
     def digit_share(self) -> np.ndarray:
@@ -86,11 +90,10 @@ def make_pool(model: HandModel, per_part: int = 120, seed: int = 0) -> SurfacePo
     verts = t[tri]                                             # (P,3)
     rest = np.einsum("pk,pki->pi", bary, v[verts])
     weights = np.einsum("pk,pkb->pb", bary, dense[verts])
-    packed = _pack(rest, weights, 1.0)
     occ_rest, occ_weights = _occluders(model, rng)
-    posing = np.concatenate([packed, _pack(normal[tri], weights, 0.0), _pack(occ_rest, occ_weights, 1.0)])
     return SurfacePool(rest=rest, weights=weights, normals=normal[tri], part=np.concatenate(parts),
-                       packed=packed, packed_posing=scipy.sparse.csr_matrix(posing),
+                       packed=_pack(rest, weights, 1.0),
+                       packed_posing=_PosingLayout(weights, normal[tri], occ_weights).matrix(rest, occ_rest),
                        n_occluders=len(occ_rest), occluder_rest=occ_rest, occluder_weights=occ_weights)
 
 
@@ -116,6 +119,48 @@ def _occluders(model: HandModel, rng, spacing: float = OCCLUDER_SPACING):
     count = np.bincount(group)[:, None]
     mean = lambda x: np.stack([np.bincount(group, col) for col in x.T], 1) / count   # noqa: E731
     return mean(rest), mean(weights)
+
+
+class _PosingLayout:
+    """Where `SurfacePool.packed_posing` (2P+Q,4B) has entries, fixed by the skin weights
+    alone: the pool points' rows, their normals' (w = 0: rotation only), the occluders'.
+    `matrix` fills it for given positions (a stretched pool has new positions and the same
+    weights; the digit-length refinement makes one at each of its steps). The same matrix
+    as converting the dense `_pack` rows, entry for entry, without the dense matrix."""
+
+    def __init__(self, weights, normals, occ_weights):
+        self._points = _SparseRows(weights, homogeneous=True)
+        self._occluders = _SparseRows(occ_weights, homogeneous=True)
+        normal_rows = _SparseRows(weights, homogeneous=False)
+        self._normal_data = normal_rows.data(normals)
+        self._cols = np.concatenate([self._points.cols, normal_rows.cols, self._occluders.cols])
+        self._indptr = np.concatenate([[0], np.cumsum(np.concatenate(
+            [self._points.counts, normal_rows.counts, self._occluders.counts]))])
+        self._shape = (len(self._indptr) - 1, 4 * weights.shape[1])
+
+    def matrix(self, rest, occ_rest) -> scipy.sparse.csr_matrix:
+        """The CSR matrix for pool points `rest (P,3)` m and occluders `occ_rest (Q,3)` m."""
+        data = np.concatenate([self._points.data(rest), self._normal_data, self._occluders.data(occ_rest)])
+        return scipy.sparse.csr_matrix((data, self._cols, self._indptr), shape=self._shape)
+
+
+class _SparseRows:
+    """The non-zero entries of `_pack(vectors, weights, w)`: w_pb · (vector, 1) at columns
+    4b..4b+3 (homogeneous), else w_pb · vector at 4b..4b+2, row by row, columns ascending."""
+
+    def __init__(self, weights, homogeneous: bool):
+        self._p, b = np.nonzero(weights)                          # row-major order
+        self._w = weights[self._p, b][:, None]
+        self._homogeneous = homogeneous
+        k = 4 if homogeneous else 3
+        self.cols = (4 * b[:, None] + np.arange(k)).ravel()
+        self.counts = np.bincount(self._p, minlength=len(weights)) * k
+
+    def data(self, vectors) -> np.ndarray:
+        vals = vectors[self._p]
+        if self._homogeneous:
+            vals = np.concatenate([vals, np.ones((len(vals), 1))], axis=1)
+        return (self._w * vals).ravel()
 
 
 def _pack(vectors, weights, w):

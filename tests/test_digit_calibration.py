@@ -18,6 +18,24 @@ def model():
     return default_hand()
 
 
+def test_posing_matrix_is_the_dense_packing(model):
+    """The pool's sparse posing matrix, built entry by entry from the skin weights (base and
+    stretched pools), holds exactly the dense `_pack` rows; the stretched model shares the
+    base's dense skin weights (read-only) and the stretched pool its digit shares."""
+    import scipy.sparse
+    from smd_handcap.sampling import _pack
+    pool = make_pool(model, per_part=40)
+    for p in (pool, pool.stretched(model, LONG_INDEX)):
+        dense = np.concatenate([_pack(p.rest, p.weights, 1.0), _pack(p.normals, p.weights, 0.0),
+                                _pack(p.occluder_rest, p.occluder_weights, 1.0)])
+        assert np.array_equal(p.packed_posing.toarray(), dense)
+        assert p.packed_posing.nnz == scipy.sparse.csr_matrix(dense).nnz
+    longer = model.scaled(1.0, LONG_INDEX)
+    assert longer.dense_weights() is model.dense_weights()
+    assert not model.dense_weights().flags.writeable
+    assert pool.stretched(model, LONG_INDEX).digit_share is pool.digit_share
+
+
 def test_stretched_pool_lies_on_the_stretched_model(model):
     """The pool moved with `SurfacePool.stretched` is the one `HandModel.scaled` implies:
     its points are the stretched mesh's (as vertices move, so do points on them), and posed
