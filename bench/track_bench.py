@@ -5,8 +5,9 @@
 
 Takes are synthesised once into build/bench/ (σ 1.5 mm at 0.5 m, 1 mm quantisation, 3 %
 dropouts, edge holes, forearm and wall) and tracked from the depth alone (automatic
-initialisation). Timings are wall-clock on one core (OpenBLAS single-threaded), median
-per frame.
+initialisation). Timings are wall-clock on one core (OpenBLAS single-threaded): median
+per frame, 90th percentile, and the mean over the take (its first frame's search and the
+calibration frames included).
 """
 from __future__ import annotations
 
@@ -60,6 +61,7 @@ def run(path: Path, settings: TrackerSettings | None = None, frames: int | None 
         "frames": n,
         "ms": float(np.median(secs) * 1000),
         "ms_p90": float(np.percentile(secs, 90) * 1000),
+        "ms_avg": float(secs.mean() * 1000),        # the whole take: start-up and calibration too
         "iters": float(np.mean([r.iterations for r in results])),
         "mean": float(err.mean()), "median": float(np.median(err)),
         "tips": float(tips.mean()),
@@ -69,11 +71,11 @@ def run(path: Path, settings: TrackerSettings | None = None, frames: int | None 
     }
 
 
-HEADER = f"{'take':34s} {'ms/f':>6s} {'p90':>6s} {'iter':>5s} {'mean':>6s} {'med':>6s} {'tips':>6s} {'<20mm':>6s} {'lost':>4s} {'scale':>5s}"
+HEADER = f"{'take':34s} {'ms/f':>6s} {'p90':>6s} {'avg':>6s} {'iter':>5s} {'mean':>6s} {'med':>6s} {'tips':>6s} {'<20mm':>6s} {'lost':>4s} {'scale':>5s}"
 
 
 def row(name, m):
-    return (f"{name:34s} {m['ms']:6.1f} {m['ms_p90']:6.1f} {m['iters']:5.1f} {m['mean']:6.1f} "
+    return (f"{name:34s} {m['ms']:6.1f} {m['ms_p90']:6.1f} {m['ms_avg']:6.1f} {m['iters']:5.1f} {m['mean']:6.1f} "
             f"{m['median']:6.1f} {m['tips']:6.1f} {m['under20']:6.1f} {m['lost']:4d} {m['scale']:5.2f}")
 
 
@@ -87,26 +89,34 @@ def accuracy_table(frames: int, resolutions, motions, mismatched: bool):
             rows.append(m)
             print(row(f"{motion} {w}x{h}", m), flush=True)
     if mismatched:
-        for label, kw in (("0.9x size", dict(hand_scale=0.9)), ("1.1x size", dict(hand_scale=1.1)),
-                          ("fingers ±6%", dict(perturb=0.06))):
+        for label, kw in MISMATCHED:
             for motion in motions:
                 m = run(take_path(motion, 320, 240, frames, **kw))
                 print(row(f"{motion} 320x240 {label}", m), flush=True)
     return rows
 
 
-def run_to_run(frames: int, resolutions, motions, seeds=(1, 2)):
-    """The matched takes again with other tracker seeds (the sample draws): tracking is
-    path-dependent, one seed's row can be a few mm and many frames away from another's."""
-    print(f"\nRun to run: matched takes with tracker seeds 0 (above), {', '.join(map(str, seeds))}"
+MISMATCHED = (("0.9x size", dict(hand_scale=0.9)), ("1.1x size", dict(hand_scale=1.1)),
+              ("fingers ±6%", dict(perturb=0.06)))
+
+
+def run_to_run(frames: int, resolutions, motions, seeds=(1, 2), mismatched: bool = True):
+    """The takes again with other tracker seeds (the sample draws): tracking is
+    path-dependent, one seed's row can be a few mm and many frames away from another's;
+    a row that fails with every seed fails for a reason."""
+    print(f"\nRun to run: the takes with tracker seeds 0 (above), {', '.join(map(str, seeds))}"
           " (mean mm / % frames < 20 mm)")
-    for w, h in resolutions:
-        for motion in motions:
-            cells = []
-            for seed in seeds:
-                m = run(take_path(motion, w, h, frames), TrackerSettings(seed=seed))
-                cells.append(f"{m['mean']:5.1f} / {m['under20']:5.1f}")
-            print(f"{motion + f' {w}x{h}':34s} " + "   ".join(cells), flush=True)
+    takes = [(f"{motion} {w}x{h}", take_path(motion, w, h, frames))
+             for w, h in resolutions for motion in motions]
+    if mismatched:
+        takes += [(f"{motion} 320x240 {label}", take_path(motion, 320, 240, frames, **kw))
+                  for label, kw in MISMATCHED for motion in motions]
+    for name, path in takes:
+        cells = []
+        for seed in seeds:
+            m = run(path, TrackerSettings(seed=seed))
+            cells.append(f"{m['mean']:5.1f} / {m['under20']:5.1f}")
+        print(f"{name:34s} " + "   ".join(cells), flush=True)
 
 
 def digit_lengths(frames: int, motions, votes: int = 0):
@@ -164,6 +174,22 @@ def memory(frames: int):
         print(f"  {n:4d} frames: peak {peak / 2**20:6.1f} MiB", flush=True)
 
 
+def reference_ms(repeats: int = 5) -> float:
+    """Best of `repeats` timings of a fixed mix of small NumPy calls and Python loops, the
+    tracker's kind of work: this machine's speed today (shared machines vary by 20 %)."""
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=(81, 64)), rng.normal(size=(64, 65))
+    best = np.inf
+    for _ in range(repeats):
+        t = time.perf_counter()
+        for _ in range(2000):
+            c = a @ b
+            c = np.sqrt(np.add.reduce(c * c, 0)).take(np.arange(0, 65, 2))
+            sum(float(x) for x in c[:8])
+        best = min(best, time.perf_counter() - t)
+    return best * 1000
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="320x240 only, 30 frames, no baselines")
@@ -173,6 +199,9 @@ def main(argv=None):
     args = ap.parse_args(argv)
     motions = args.motions.split(",")
     t0 = time.time()
+    before = reference_ms()
+    print(f"Machine: reference workload {before:.0f} ms (the same Python and NumPy work every "
+          "run; timed again at the end: a shared machine's speed drifts by 20 % within minutes)\n")
     if args.quick:
         accuracy_table(30, [(320, 240)], motions, mismatched=False)
     else:
@@ -182,7 +211,8 @@ def main(argv=None):
         memory(args.frames)
         if not args.no_baselines:
             baselines(20)
-    print(f"\n(benchmark took {time.time() - t0:.0f} s)")
+    print(f"\n(benchmark took {time.time() - t0:.0f} s; reference workload {before:.0f} ms at "
+          f"the start, {reference_ms():.0f} ms at the end)")
 
 
 if __name__ == "__main__":
