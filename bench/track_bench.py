@@ -25,7 +25,7 @@ import numpy as np  # noqa: E402
 from smd_handcap import dofs, synth  # noqa: E402
 from smd_handcap.default_hand import default_hand  # noqa: E402
 from smd_handcap.take import Take  # noqa: E402
-from smd_handcap.tracker import TrackerSettings, track_take  # noqa: E402
+from smd_handcap.tracker import Tracker, TrackerSettings, run_tracker, track_take  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1] / "build" / "bench"
 
@@ -44,11 +44,12 @@ def take_path(motion, width, height, frames, hand_scale=1.0, perturb=0.0, seed=0
     return path
 
 
-def run(path: Path, settings: TrackerSettings | None = None, frames: int | None = None):
+def run(path: Path, settings: TrackerSettings | None = None, frames: int | None = None,
+        model=None):
     take = Take.open(path)
     gt = np.load(path / "gt.npz")
     results = []
-    for r in track_take(take, default_hand(str(gt["side"])), settings):
+    for r in track_take(take, model or default_hand(str(gt["side"])), settings):
         results.append(r)
         if frames and len(results) >= frames:
             break
@@ -131,6 +132,27 @@ def digit_lengths(frames: int, motions, votes: int = 0):
             print(row(f"{motion} {label}", m), flush=True)
 
 
+def reused_hand(frames: int, motions, calibrate_on: str = "tap"):
+    """Each mismatched hand calibrated once on its `calibrate_on` take (palm to the camera:
+    size and digit lengths voted), then reused with calibration off on all its takes
+    (`track --save-hand`, then `--model HAND --size-frames 0`): what a pipeline tracking
+    many takes of one person gets, the back of the hand included."""
+    print(f"\nHand calibrated once on the {calibrate_on} take, reused with calibration off (320x240)")
+    print(HEADER)
+    for label, kw in MISMATCHED:
+        path = take_path(calibrate_on, 320, 240, frames, **kw)
+        tracker = Tracker(default_hand(str(np.load(path / "gt.npz")["side"])), Take.open(path).intrinsics)
+        for _ in run_tracker(tracker, Take.open(path)):
+            pass
+        hand = tracker.calibrated_model()
+        lengths = " ".join(f"{v:.2f}" for v in tracker.digit_scale.values())
+        print(f"  {label}: size {tracker.scale:.3f}, digit lengths {lengths}")
+        for motion in motions:
+            m = run(take_path(motion, 320, 240, frames, **kw),
+                    TrackerSettings(calibrate_frames=0), model=hand)
+            print(row(f"{motion} {label} reused", m), flush=True)
+
+
 def baselines(frames: int):
     """The paper's comparison (§5.2, Table 1) on one grasp take: same tracker, other optimisers."""
     path = take_path("grasp", 320, 240, max(frames, 30))
@@ -208,6 +230,7 @@ def main(argv=None):
         accuracy_table(args.frames, [(320, 240), (640, 480)], motions, mismatched=True)
         run_to_run(args.frames, [(320, 240), (640, 480)], motions)
         digit_lengths(args.frames, motions)
+        reused_hand(args.frames, motions)
         memory(args.frames)
         if not args.no_baselines:
             baselines(20)

@@ -79,6 +79,12 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--digit-lengths", type=_non_negative_int, metavar="N",
                    help="after the hand size, vote each digit's length over N frames "
                         "(default 16; 0: the model's proportions as they are)")
+    t.add_argument("--size-frames", type=_non_negative_int, metavar="N",
+                   help="vote the hand's size over N frames (default 10; 0: the model's size and "
+                        "proportions as they are, no digit votes either: a hand from --save-hand)")
+    t.add_argument("--save-hand", metavar="HAND.npz",
+                   help="write the calibrated hand (the model resized by the voted size and digit "
+                        "lengths), for --model --size-frames 0 on other takes of the same person")
     t.add_argument("--side", choices=("right", "left"),
                    help="hand side of the built-in model (default right; must match --model)")
     t.add_argument("--model", metavar="MODEL.npz", help="a saved HandModel instead of the built-in hand")
@@ -222,15 +228,22 @@ def cmd_track(args) -> int:
     from .take import Take
 
     take = Take.open(args.take)
-    from .tracker import TrackerSettings, track_take   # after the take: bad takes fail fast
+    from .tracker import Tracker, TrackerSettings, run_tracker   # after the take: bad takes fail fast
     model, model_name = _load_model(args)
     init_frame, init_kp = 0, None
     if args.init_keypoints:
         init_frame, init_kp = read_init_keypoints(args.init_keypoints, len(take))
     out = Path(args.out)
     _check_out(out)
+    hand_out = Path(args.save_hand) if args.save_hand else None
+    if hand_out is not None:
+        _check_out(hand_out)
+        if hand_out.resolve() == out.resolve():
+            raise CliError(f"{hand_out}: --save-hand and --out name the same file")
     settings = TrackerSettings(optimiser=args.optimiser, stochastic=not args.deterministic,
                                seed=args.seed)
+    if args.size_frames is not None:
+        settings.calibrate_frames = args.size_frames
     if args.iterations:
         settings.iterations = args.iterations
     if args.digit_lengths is not None:
@@ -242,9 +255,10 @@ def cmd_track(args) -> int:
     progress = Progress(len(take), enabled=not args.quiet)
     lost = 0
     t0 = time.perf_counter()
+    tracker = Tracker(model, take.intrinsics, settings)
     with ResultWriter(out, meta) as writer:
-        for i, r in enumerate(track_take(take, model, settings, init_keypoints=init_kp,
-                                         init_frame=init_frame)):
+        for i, r in enumerate(run_tracker(tracker, take, init_keypoints=init_kp,
+                                          init_frame=init_frame)):
             if r.error:
                 # the tracker's reasons do not say which file; every error in a result must
                 r = dataclasses.replace(r, error=f"{take.frame_paths[i].name}: {r.error}")
@@ -252,6 +266,11 @@ def cmd_track(args) -> int:
             lost += bool(r.lost)
             progress.update(i + 1, lost)
     wall = time.perf_counter() - t0
+    if hand_out is not None:
+        tracker.calibrated_model().save(hand_out)
+        if not args.quiet:
+            lengths = ", ".join(f"{d} {v:.3f}" for d, v in tracker.digit_scale.items())
+            print(f"calibrated hand: size {tracker.scale:.3f}, digit lengths {lengths} -> {hand_out}")
     if not args.quiet:
         secs = [row.seconds for row in writer._rows]
         print(f"tracked {len(writer)} frames, lost {lost}, median {1000 * float(np.median(secs)):.0f} ms"

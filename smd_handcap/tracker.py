@@ -26,7 +26,7 @@ from .observation import make_observation
 from .sampling import Sampler, make_pool, posed_pool
 from .settings import FrameResult, TrackerSettings
 
-__all__ = ["FrameResult", "Tracker", "TrackerSettings", "track_take"]
+__all__ = ["FrameResult", "Tracker", "TrackerSettings", "run_tracker", "track_take"]
 
 _PALM_ONLY = np.arange(dofs.N_PARAMS) < 6
 SETTLED_VOTES, SETTLED_SPREAD = 4, 0.01    # calibration ends early once the size is settled
@@ -200,6 +200,14 @@ class Tracker:
         kp = (kinematics.keypoints(self.model, p) if skinning is None
               else kinematics.keypoints_from_skinning(self.model, skinning))
         return p[:3] + self.scale * (kp - p[:3])
+
+    def calibrated_model(self) -> HandModel:
+        """The hand as calibrated so far: the given model resized by the voted hand size and
+        stretched by the voted digit lengths. Tracking another take of the same person with
+        it, calibration off (`calibrate_frames=0`), starts from this hand: a take seen from
+        the back, where the lengths cannot be voted on and the size comes out small, gets
+        the ones a palm-facing take measured."""
+        return self.base_model.scaled(self.scale, self.digit_scale)
 
     # -- internals -------------------------------------------------------------------------
     def _lost(self, t0, why):
@@ -455,12 +463,18 @@ class Tracker:
         return best[1], total, best[2]
 
 
-def track_take(take, model: HandModel, settings: TrackerSettings | None = None, *,
-               init_params=None, init_keypoints=None, init_frame: int = 0, progress=None,
-               should_stop=None):
-    """Track every frame of a `Take`, streaming: yields one FrameResult per frame.
-    `progress(i, n, result)` is called after each frame; `should_stop()` ends early."""
-    tracker = Tracker(model, take.intrinsics, settings)
+def track_take(take, model: HandModel, settings: TrackerSettings | None = None, **kw):
+    """Track every frame of a `Take`, streaming: yields one FrameResult per frame (see
+    `run_tracker` for the keywords)."""
+    return run_tracker(Tracker(model, take.intrinsics, settings), take, **kw)
+
+
+def run_tracker(tracker: Tracker, take, *, init_params=None, init_keypoints=None,
+                init_frame: int = 0, progress=None, should_stop=None):
+    """Track every frame of a `Take` with `tracker` (made for its intrinsics), streaming:
+    yields one FrameResult per frame; the tracker holds the calibration afterwards
+    (`Tracker.calibrated_model`). `progress(i, n, result)` is called after each frame;
+    `should_stop()` ends early."""
     n = len(take)
     for frame in take.frames():
         if frame.index == init_frame and (init_params is not None or init_keypoints is not None):

@@ -208,7 +208,35 @@ def test_saved_model_and_side_check(take, tmp_path, capsys):
         assert json.loads(str(z["meta"]))["model"] == str(model.resolve())
 
 
+def test_save_hand_then_track_with_it(take, tmp_path, capsys):
+    """--save-hand writes the calibrated hand; --model it --size-frames 0 tracks with it as
+    it is (no votes: every frame's scale is 1); one file for both is refused."""
+    from smd_handcap.hand_model import HandModel
+    hand, out = tmp_path / "actor.npz", tmp_path / "r.npz"
+    assert main(["track", str(take), "--out", str(out), "--save-hand", str(hand),
+                 "--iterations", "5"]) == 0
+    said = re.search(r"calibrated hand: size ([\d.]+), digit lengths thumb [\d.]+", capsys.readouterr().out)
+    assert said, "no calibration summary"
+    saved = HandModel.load(hand)
+    with np.load(out) as z:
+        scale = float(z["scale"][-1])
+    assert abs(float(said.group(1)) - scale) < 5e-4
+    from smd_handcap.default_hand import default_hand
+    base = default_hand("right")
+    span = lambda m: np.linalg.norm(m.keypoint_rest[dofs.KEYPOINT_NAMES.index("middle_mcp")] - m.wrist)  # noqa: E731
+    assert span(saved) == pytest.approx(scale * span(base), rel=1e-9)    # the palm is not stretched
+    again = tmp_path / "r2.npz"
+    assert main(["track", str(take), "--out", str(again), "--model", str(hand), "--size-frames", "0",
+                 "--iterations", "5", "--quiet"]) == 0
+    with np.load(again) as z:
+        assert np.all(z["scale"] == 1.0)
+        assert json.loads(str(z["meta"]))["settings"]["calibrate_frames"] == 0
+    assert main(["track", str(take), "--out", str(out), "--save-hand", str(out)]) == 1
+    _one_line_error(capsys, "--save-hand", "same file")
+
+
 @pytest.mark.parametrize("argv", [["track"], ["track", "T"], ["nope"], [],
+                                  ["track", "T", "--out", "r.npz", "--size-frames", "-1"],
                                   ["synth", "o", "--frames", "0"],
                                   ["synth", "o", "--hand-scale", "-1"],
                                   ["track", "T", "--out", "r.npz", "--optimiser", "adam"],

@@ -295,3 +295,17 @@ def test_finger_hypotheses_can_leave_the_thumb_as_tracked():
     assert np.all(init.closed(p, thumb=False)[fingers] > 1.0)
     assert np.all(init.opened(p, thumb=False)[fingers] == 0.0)
     assert init.closed(p)[dofs.PARAM_INDEX["thumb_ip_flex"]] > 0.5       # the fist's own thumb
+
+
+def test_calibrated_model_is_the_tracked_hand():
+    """`Tracker.calibrated_model` is the hand the tracker reports keypoints for: the given
+    model with the voted size and digit lengths, at any pose."""
+    from smd_handcap import synth
+    model = default_hand()
+    tracker = Tracker(model, Intrinsics(160, 120, 140.0, 140.0, 79.5, 59.5), TrackerSettings())
+    tracker.scale = 1.08
+    tracker._set_digit_scale({"thumb": 0.95, "index": 1.06, "middle": 1.0, "ring": 0.97, "little": 1.04})
+    hand = tracker.calibrated_model()
+    for p in synth.motion_params("grasp", 20)[::6]:
+        np.testing.assert_allclose(kinematics.keypoints(hand, p), tracker.keypoints(p), atol=1e-12)
+    assert not np.allclose(kinematics.keypoints(model, p), tracker.keypoints(p), atol=1e-3)
