@@ -26,6 +26,7 @@ from smd_handcap import dofs, synth  # noqa: E402
 from smd_handcap.default_hand import default_hand  # noqa: E402
 from smd_handcap.take import Take  # noqa: E402
 from smd_handcap.tracker import Tracker, TrackerSettings, run_tracker, track_take  # noqa: E402
+from smd_handcap.two_pass import track_take_both_ways  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1] / "build" / "bench"
 
@@ -45,11 +46,12 @@ def take_path(motion, width, height, frames, hand_scale=1.0, perturb=0.0, seed=0
 
 
 def run(path: Path, settings: TrackerSettings | None = None, frames: int | None = None,
-        model=None):
+        model=None, both_ways: bool = False):
     take = Take.open(path)
     gt = np.load(path / "gt.npz")
     results = []
-    for r in track_take(take, model or default_hand(str(gt["side"])), settings):
+    solve = track_take_both_ways if both_ways else track_take
+    for r in solve(take, model or default_hand(str(gt["side"])), settings):
         results.append(r)
         if frames and len(results) >= frames:
             break
@@ -130,6 +132,19 @@ def digit_lengths(frames: int, motions, votes: int = 0):
         for motion in motions:
             m = run(take_path(motion, 320, 240, frames, **kw), TrackerSettings(calibrate_digits=votes))
             print(row(f"{motion} {label}", m), flush=True)
+
+
+def both_ways(frames: int, resolutions, motions):
+    """Every take solved both ways (`track --both-ways`: forward, back from the forward
+    pass's last pose with its calibrated hand, the two averaged): ms are both passes'."""
+    print("\nBoth ways (forward, then backward from its last pose, averaged; ms: both passes)")
+    print(HEADER)
+    takes = [(f"{motion} {w}x{h}", take_path(motion, w, h, frames))
+             for w, h in resolutions for motion in motions]
+    takes += [(f"{motion} 320x240 {label}", take_path(motion, 320, 240, frames, **kw))
+              for label, kw in MISMATCHED for motion in motions]
+    for name, path in takes:
+        print(row(name, run(path, both_ways=True)), flush=True)
 
 
 def reused_hand(frames: int, motions, calibrate_on: str = "tap"):
@@ -228,6 +243,7 @@ def main(argv=None):
         accuracy_table(30, [(320, 240)], motions, mismatched=False)
     else:
         accuracy_table(args.frames, [(320, 240), (640, 480)], motions, mismatched=True)
+        both_ways(args.frames, [(320, 240), (640, 480)], motions)
         run_to_run(args.frames, [(320, 240), (640, 480)], motions)
         digit_lengths(args.frames, motions)
         reused_hand(args.frames, motions)

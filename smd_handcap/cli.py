@@ -85,6 +85,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--save-hand", metavar="HAND.npz",
                    help="write the calibrated hand (the model resized by the voted size and digit "
                         "lengths), for --model --size-frames 0 on other takes of the same person")
+    t.add_argument("--both-ways", action="store_true",
+                   help="solve the take forward, then backward from its last pose, and average "
+                        "(more accurate where the depth shows a joint poorly; twice the time; the "
+                        "result is written at the end)")
     t.add_argument("--side", choices=("right", "left"),
                    help="hand side of the built-in model (default right; must match --model)")
     t.add_argument("--model", metavar="MODEL.npz", help="a saved HandModel instead of the built-in hand")
@@ -229,6 +233,7 @@ def cmd_track(args) -> int:
 
     take = Take.open(args.take)
     from .tracker import Tracker, TrackerSettings, run_tracker   # after the take: bad takes fail fast
+    from .two_pass import run_both_ways
     model, model_name = _load_model(args)
     init_frame, init_kp = 0, None
     if args.init_keypoints:
@@ -252,13 +257,21 @@ def cmd_track(args) -> int:
             "model": model_name, "side": model.side, "init_keypoints": args.init_keypoints,
             "init_frame": init_frame if init_kp is not None else None,
             "settings": dataclasses.asdict(settings)}
-    progress = Progress(len(take), enabled=not args.quiet)
+    if args.both_ways and init_kp is not None:
+        raise CliError("--both-ways starts from the depth alone; it takes no --init-keypoints")
+    meta["both_ways"] = bool(args.both_ways)
     lost = 0
     t0 = time.perf_counter()
     tracker = Tracker(model, take.intrinsics, settings)
+    if args.both_ways:      # both passes first (progress over 2n frames), then the mean is written
+        progress = Progress(2 * len(take), label="frame (both ways)", enabled=not args.quiet)
+        results = run_both_ways(tracker, take, progress=lambda i, n, r: progress.update(i + 1))
+        progress = Progress(len(take), enabled=False)
+    else:
+        progress = Progress(len(take), enabled=not args.quiet)
+        results = run_tracker(tracker, take, init_keypoints=init_kp, init_frame=init_frame)
     with ResultWriter(out, meta) as writer:
-        for i, r in enumerate(run_tracker(tracker, take, init_keypoints=init_kp,
-                                          init_frame=init_frame)):
+        for i, r in enumerate(results):
             if r.error:
                 # the tracker's reasons do not say which file; every error in a result must
                 r = dataclasses.replace(r, error=f"{take.frame_paths[i].name}: {r.error}")

@@ -235,6 +235,21 @@ def test_save_hand_then_track_with_it(take, tmp_path, capsys):
     _one_line_error(capsys, "--save-hand", "same file")
 
 
+def test_track_both_ways(take, tmp_path, capsys):
+    out = tmp_path / "both.npz"
+    assert main(["track", str(take), "--out", str(out), "--both-ways", "--iterations", "5"]) == 0
+    cap = capsys.readouterr()
+    assert f"frame (both ways) {2 * FRAMES}/{2 * FRAMES}" in cap.err
+    assert re.search(rf"tracked {FRAMES} frames", cap.out), cap.out
+    with np.load(out) as z:
+        assert z["keypoints"].shape == (FRAMES, 21, 3)
+        assert json.loads(str(z["meta"]))["both_ways"] is True
+    with np.load(take / "gt.npz") as z:
+        init = _init_file(tmp_path / "init.json", 0, z["keypoints"][0])
+    assert main(["track", str(take), "--out", str(out), "--both-ways", "--init-keypoints", str(init)]) == 1
+    _one_line_error(capsys, "--both-ways", "init-keypoints")
+
+
 @pytest.mark.parametrize("argv", [["track"], ["track", "T"], ["nope"], [],
                                   ["track", "T", "--out", "r.npz", "--size-frames", "-1"],
                                   ["synth", "o", "--frames", "0"],

@@ -1,0 +1,88 @@
+"""Takes solved both ways: the reversed take, the mean of two poses, the combined results."""
+import numpy as np
+import pytest
+
+from smd_handcap import dofs, kinematics, synth
+from smd_handcap.default_hand import default_hand
+from smd_handcap.settings import FrameResult
+from smd_handcap.take import Take
+from smd_handcap.tracker import Tracker, TrackerSettings
+from smd_handcap.two_pass import _Reversed, combine, mean_pose, run_both_ways
+
+FRAMES = 8
+
+
+@pytest.fixture(scope="module")
+def take(tmp_path_factory):
+    out = tmp_path_factory.mktemp("two_pass") / "take"
+    synth.synth_take(out, "grasp", frames=FRAMES, width=160, height=120)
+    return Take.open(out)
+
+
+def test_reversed_take_streams_the_frames_backwards(take):
+    frames = list(_Reversed(take).frames())
+    assert [f.index for f in frames] == list(range(FRAMES))
+    assert [f.path for f in frames] == take.frame_paths[::-1]
+    np.testing.assert_array_equal(frames[0].depth, take.read(FRAMES - 1))
+
+
+def test_mean_pose_averages_rotations_not_angles():
+    p, q = np.zeros(dofs.N_PARAMS), np.zeros(dofs.N_PARAMS)
+    p[5], q[5] = np.pi - 0.1, -np.pi + 0.1          # ry either side of the wrap: 0.2 rad apart
+    p[dofs.PARAM_INDEX["index_pip_flex"]], q[dofs.PARAM_INDEX["index_pip_flex"]] = 0.2, 0.6
+    m = mean_pose(p, q)
+    np.testing.assert_allclose(kinematics.palm_rotation(m[dofs.ROTATION]),
+                               kinematics.palm_rotation(np.array([0.0, 0.0, np.pi])), atol=1e-9)
+    assert abs(m[5] - p[5]) < 0.2                     # unwrapped next to p's angle, not near 0
+    assert m[dofs.PARAM_INDEX["index_pip_flex"]] == pytest.approx(0.4)
+
+
+def test_a_lost_pass_gives_way(take):
+    tracker = Tracker(default_hand(), take.intrinsics)
+    good = FrameResult(params=np.full(dofs.N_PARAMS, 0.1), keypoints=np.zeros((21, 3)), lost=False,
+                       seconds=0.02, iterations=30, residual_mm=1.5)
+    bad = FrameResult(params=np.zeros(dofs.N_PARAMS), keypoints=np.zeros((21, 3)), lost=True,
+                      seconds=0.03, iterations=0, residual_mm=0.0, error="no depth in frame")
+    for f, b in ((good, bad), (bad, good)):
+        r = combine(f, b, tracker)
+        assert not r.lost and r.error is None
+        np.testing.assert_array_equal(r.params, good.params)
+        assert r.seconds == pytest.approx(0.05)
+    assert combine(bad, bad, tracker).lost
+
+
+SETTINGS = TrackerSettings(iterations=10, calibrate_frames=0)
+
+
+@pytest.fixture(scope="module")
+def alone(take):
+    """The forward pass by itself (the tracker is deterministic for a seed)."""
+    from smd_handcap.tracker import run_tracker
+    return list(run_tracker(Tracker(default_hand(), take.intrinsics, SETTINGS), take))
+
+
+def test_both_ways_combines_two_passes(take, alone):
+    forward = Tracker(default_hand(), take.intrinsics, SETTINGS)
+    seen = []
+    res = run_both_ways(forward, take, progress=lambda i, n, r: seen.append((i, n)))
+    assert len(res) == FRAMES and [i for i, _ in seen] == list(range(2 * FRAMES))
+    assert {n for _, n in seen} == {2 * FRAMES}
+    for r in res:        # keypoints are the calibrated hand's at the combined pose
+        np.testing.assert_allclose(r.keypoints, forward.keypoints(r.params), atol=1e-12)
+    moved = [np.abs(r.params[6:] - a.params[6:]).max() for r, a in zip(res, alone)]
+    assert sum(m > 1e-6 for m in moved) >= FRAMES // 2      # the backward pass took part
+    assert all(r.iterations > a.iterations for r, a in zip(res, alone))   # both passes' work
+
+
+def test_a_stop_in_the_backward_pass_keeps_the_forward_frames(take, alone):
+    calls = []
+
+    def stop():
+        calls.append(1)
+        return len(calls) >= FRAMES + 3         # 3 frames into the backward pass
+
+    res = run_both_ways(Tracker(default_hand(), take.intrinsics, SETTINGS), take, should_stop=stop)
+    assert len(res) == FRAMES
+    for r, a in zip(res[:FRAMES - 3], alone):   # not reached going back: the forward results
+        np.testing.assert_array_equal(r.params, a.params)
+    assert any(np.abs(r.params - a.params).max() > 1e-6 for r, a in zip(res[FRAMES - 3:], alone[FRAMES - 3:]))
