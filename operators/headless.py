@@ -44,6 +44,9 @@ def make_parser(prog: str) -> argparse.ArgumentParser:
                         "(default: pose with --rig, auto without)")
     p.add_argument("--frames", metavar="A-B", help="take frames to solve (0-based, inclusive)")
     p.add_argument("--iterations", type=int, help="optimiser iterations per frame")
+    p.add_argument("--both-ways", action="store_true",
+                   help="solve forward, then backward from the last frame, and keep the mean "
+                        "(more accurate where the depth shows a joint poorly; twice the time)")
     p.add_argument("--no-smooth", action="store_true", help="bake the raw motion, unfiltered")
     p.add_argument("--action", metavar="NAME", help="name of the baked action (default: the take's)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -174,7 +177,7 @@ def job(args, log) -> dict:
             log(f"solved {done}/{total} frames")
 
     try:
-        solved = solve_all(context, init, progress=progress, settings=settings)
+        solved = solve_all(context, init, progress=progress, settings=settings, both_ways=args.both_ways)
     except SolveError as exc:
         raise JobError(str(exc)) from None
     t_solve = time.perf_counter()

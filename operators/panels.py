@@ -72,6 +72,7 @@ class SMDHAND_PT_solve(_Base, bpy.types.Panel):
         pg = context.scene.smd_handcap
         layout.use_property_split = True
         layout.prop(pg, "init_mode")
+        layout.prop(pg, "both_ways")
         from . import preferences
         prefs = preferences.get(context)
         if prefs is not None:

@@ -120,7 +120,7 @@ class SolveJob:
     """Frame-by-frame tracking state shared by the modal, synchronous and headless paths."""
 
     def __init__(self, context, init_mode: str = 'POSE', frame_start=None, frame_end=None,
-                 settings=None, log=None):
+                 settings=None, log=None, both_ways: bool = False):
         from ..smd_handcap.take import TakeError
         from . import preferences
         from .take_import import camera_to_world, open_take
@@ -164,6 +164,9 @@ class SolveJob:
         self.params, self.kps, self.lost, self.resid, self.secs = [], [], [], [], []
         self.scales: list[float] = []
         self.notes: list[str] = []
+        # both ways (core two_pass.py): the forward results, then a second tracker's going back
+        self.both_ways = bool(both_ways)
+        self._ahead, self._behind, self._back = [], [], None
 
         if init_mode == 'POSE':
             # the animator's rough pose on the first frame: its keypoints in camera space
@@ -178,25 +181,37 @@ class SolveJob:
 
     @property
     def total(self) -> int:
-        return len(self.frames)
+        """Frames to solve (twice the range both ways: each pass's)."""
+        return len(self.frames) * (2 if self.both_ways else 1)
+
+    @property
+    def steps_done(self) -> int:
+        return len(self.done) + len(self._behind)
 
     @property
     def finished(self) -> bool:
-        return len(self.done) >= len(self.frames)
+        return self.steps_done >= self.total
+
+    def _read(self, frame):
+        from ..smd_handcap.take import FrameError
+        try:
+            return self.take.read(frame - self.offset), None
+        except FrameError as exc:
+            return None, exc.reason
 
     def step(self):
-        """Solve the next frame; returns its scene frame number."""
-        from ..smd_handcap.take import FrameError
+        """Solve the next frame (going back once the forward pass is done, both ways);
+        returns its scene frame number."""
+        if len(self.done) >= len(self.frames):
+            return self._step_back()
         frame = self.frames[len(self.done)]
         t0 = time.perf_counter()
-        try:
-            depth, error = self.take.read(frame - self.offset), None
-        except FrameError as exc:
-            depth, error = None, exc.reason
+        depth, error = self._read(frame)
         res = self.tracker.track(depth, error)
         if res.error and (depth is None or res.lost):
             self.notes.append(f"frame {frame}: {res.error}")
         self.done.append(frame)
+        self._ahead.append(res)
         self.params.append(np.asarray(res.params, float))
         self.kps.append(np.asarray(res.keypoints, float))
         self.lost.append(bool(res.lost))
@@ -205,18 +220,54 @@ class SolveJob:
         self.secs.append(time.perf_counter() - t0)
         return frame
 
+    def _step_back(self):
+        """One frame of the backward pass: a tracker with the forward pass's calibrated hand,
+        started at its last good pose, through the frames in reverse."""
+        from dataclasses import replace
+        from ..smd_handcap.tracker import Tracker
+        if self._back is None:
+            self._back = Tracker(self.tracker.calibrated_model(), self.take.intrinsics,
+                                 replace(self.tracker.settings, calibrate_frames=0))
+            start = next((r.params for r in reversed(self._ahead) if not r.lost), None)
+            if start is not None:
+                self._back.start(init_params=start)
+        i = len(self.frames) - 1 - len(self._behind)
+        frame = self.frames[i]
+        t0 = time.perf_counter()
+        depth, error = self._read(frame)
+        self._behind.append(self._back.track(depth, error))
+        self.secs[i] += time.perf_counter() - t0
+        return frame
+
+    def _solved(self):
+        """(params, keypoints, lost, residuals, scales) per solved frame: both ways, the
+        frames the backward pass reached are the two passes' mean (two_pass.combine)."""
+        lists = [list(self.params), list(self.kps), list(self.lost), list(self.resid), list(self.scales)]
+        if self._behind:
+            from ..smd_handcap.two_pass import combine
+            n = len(self.frames)
+            for k, back in enumerate(self._behind):
+                i = n - 1 - k
+                r = combine(self._ahead[i], back, self.tracker)
+                for out, value in zip(lists, (np.asarray(r.params, float), np.asarray(r.keypoints, float),
+                                              bool(r.lost), float(r.residual_mm), float(r.scale))):
+                    out[i] = value
+        return lists
+
     def store(self):
         if self.done:
-            store_result(self.arm, self.take_path, self.done, self.params, self.kps, self.lost,
-                         self.resid, self.secs, self.camera_world, self.scales, self.offset)
+            params, kps, lost, resid, scales = self._solved()
+            store_result(self.arm, self.take_path, self.done, params, kps, lost,
+                         resid, self.secs, self.camera_world, scales, self.offset)
 
     def show(self, frame: int):
         """Move the scene to `frame` and put the rig in that frame's solved pose."""
         from .bake import pose_channels
         self.scene.frame_set(frame)
         i = self.done.index(frame)
-        chans = pose_channels(self.arm, self.model, self.params[i][None], self.camera_world,
-                              self.rig_scale, hand_scale=self.scales[i:i + 1])
+        params, _, _, _, scales = self._solved() if self._behind else (self.params, None, None, None, self.scales)
+        chans = pose_channels(self.arm, self.model, params[i][None], self.camera_world,
+                              self.rig_scale, hand_scale=scales[i:i + 1])
         for name, ch in chans.items():
             pb = self.arm.pose.bones[name]
             if pb.rotation_mode != 'QUATERNION':
@@ -226,21 +277,28 @@ class SolveJob:
             pb.scale = ch["scale"][0]
 
     def summary(self, stopped: bool = False) -> str:
-        n, lost = len(self.done), int(np.sum(self.lost))
-        what = f"stopped after {n} of {self.total} frames (kept)" if stopped else f"solved {n} frames"
+        n, lost = len(self.done), int(np.sum(self._solved()[2]))
+        if stopped and self._behind:
+            what = (f"stopped going back after {len(self._behind)} of {n} frames (kept: the "
+                    "others as solved forward)")
+        elif stopped:
+            what = f"stopped after {n} of {len(self.frames)} frames (kept)"
+        else:
+            what = f"solved {n} frames" + (" both ways" if self.both_ways else "")
         lost_txt = f", {lost} lost" if lost else ""
         return f"{Path(self.take_path).name}: {what}{lost_txt}"
 
 
 def solve_all(context, init_mode='POSE', frame_start=None, frame_end=None, progress=None,
-              settings=None) -> SolveJob:
+              settings=None, both_ways: bool = False) -> SolveJob:
     """Solve every frame synchronously (headless); the result is stored on the rig.
-    `settings`: a core TrackerSettings (default: from the preferences)."""
-    job = SolveJob(context, init_mode, frame_start, frame_end, settings=settings)
+    `settings`: a core TrackerSettings (default: from the preferences); `both_ways`: also
+    back from the last frame, and the mean kept (progress counts both passes' frames)."""
+    job = SolveJob(context, init_mode, frame_start, frame_end, settings=settings, both_ways=both_ways)
     while not job.finished:
         frame = job.step()
         if progress is not None:
-            progress(len(job.done), job.total, frame)
+            progress(job.steps_done, job.total, frame)
     job.store()
     if job.done:
         job.show(job.done[-1])
@@ -278,14 +336,14 @@ class SMDHAND_OT_solve(bpy.types.Operator):
         if not self.properties.is_property_set("init_mode"):
             self.init_mode = context.scene.smd_handcap.init_mode
         rng = (None, None) if self.use_scene_range else (-10**9, 10**9)
-        return SolveJob(context, self.init_mode, *rng)
+        return SolveJob(context, self.init_mode, *rng, both_ways=context.scene.smd_handcap.both_ways)
 
     def execute(self, context):
         try:
             if not self.properties.is_property_set("init_mode"):
                 self.init_mode = context.scene.smd_handcap.init_mode
             rng = (None, None) if self.use_scene_range else (-10**9, 10**9)
-            job = solve_all(context, self.init_mode, *rng)
+            job = solve_all(context, self.init_mode, *rng, both_ways=context.scene.smd_handcap.both_ways)
         except SolveError as exc:
             self.report({'ERROR'}, str(exc))
             return {'CANCELLED'}
@@ -330,12 +388,13 @@ class SMDHAND_OT_solve(bpy.types.Operator):
                 job.store()
                 job.show(frame)
         except Exception as exc:                  # keep what is solved, say what went wrong
-            at = job.frames[min(len(job.done), job.total - 1)]
+            at = job.frames[min(len(job.done), len(job.frames) - 1)]
             self.report({'ERROR'}, f"Solve failed at frame {at}: {exc}")
             return self._finish(context, stopped=True)
-        n = len(job.done)
+        n = job.steps_done
         context.window_manager.progress_update(n)
-        self._set_status(context, f"Solving frame {frame} ({n}/{job.total}), "
+        going = " going back" if job._behind else ""
+        self._set_status(context, f"Solving frame {frame}{going} ({n}/{job.total}), "
                                   f"{sum(job.secs) / max(n, 1):.2f} s/frame, Esc to stop",
                          n / job.total)
         if job.finished:
@@ -356,7 +415,7 @@ class SMDHAND_OT_solve(bpy.types.Operator):
         if context.workspace is not None:
             context.workspace.status_text_set(None)
         msg = job.summary(stopped)
-        self._set_status(context, msg, len(job.done) / max(job.total, 1), status_bar=False)
+        self._set_status(context, msg, job.steps_done / max(job.total, 1), status_bar=False)
         self.report({'WARNING' if stopped else 'INFO'}, msg)
         return {'FINISHED'} if job.done else {'CANCELLED'}
 

@@ -50,6 +50,11 @@ class SMDHAND_PG_scene(bpy.types.PropertyGroup):
         items=(('POSE', "Rig Pose", "Start from the rig's pose on the first frame "
                                     "(pose the hand roughly over the point cloud)"),
                ('AUTO', "Automatic", "Let the tracker find the hand on the first frame")))
+    both_ways: BoolProperty(
+        name="Both Ways", default=False,
+        description="Solve forward, then backward from the last frame, and keep the mean of the "
+                    "two: more accurate where the depth shows a joint poorly (fingers curling "
+                    "away from the camera), twice the time")
     frame_count: IntProperty(name="Frames", default=0, min=0,
                              description="Frames in the take (0: none imported)")
     solve_status: StringProperty(name="Status", default="")

@@ -9,6 +9,7 @@ import sys
 from importlib import import_module
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tests import blender_env
@@ -67,6 +68,36 @@ def test_solve_operator_headless_stores_every_frame(scene, ext, synth_take):
     assert res["params"].shape == (FRAMES, 26) and res["keypoints"].shape == (FRAMES, 21, 3)
     assert res["take_name"] == "grasp_take"
     assert "solved 6 frames" in scene.smd_handcap.solve_status
+
+
+def test_solve_both_ways_keeps_the_mean_of_two_passes(scene, ext, synth_take):
+    """Both Ways: the forward pass, then back from its last pose; progress counts both
+    passes, the stored poses are the two passes' means (not the forward ones), and a stop
+    while going back keeps every frame."""
+    import bpy
+    solve = import_module(ext.__name__ + ".operators.solve")
+    from smd_handcap.tracker import TrackerSettings
+    assert bpy.ops.smd_handcap.import_take(directory=str(synth_take)) == {"FINISHED"}
+    arm = blender_env.builtin_hand()
+    settings = TrackerSettings(iterations=10)
+    forward = solve.solve_all(bpy.context, 'AUTO', settings=settings)
+    ahead = solve.get_result(arm)["params"].copy()
+    steps = []
+    job = solve.solve_all(bpy.context, 'AUTO', settings=settings, both_ways=True,
+                          progress=lambda done, total, frame: steps.append((done, total, frame)))
+    assert [d for d, _, _ in steps] == list(range(1, 2 * FRAMES + 1))
+    assert {t for _, t, _ in steps} == {2 * FRAMES}
+    assert [f for _, _, f in steps][FRAMES:] == list(range(FRAMES, 0, -1))   # then going back
+    both = solve.get_result(arm)
+    assert both["params"].shape == (FRAMES, 26)
+    assert np.abs(both["params"][:, 6:] - ahead[:, 6:]).max() > 1e-6
+    assert "both ways" in job.summary() and len(forward.done) == FRAMES
+    stopped = solve.SolveJob(bpy.context, 'AUTO', settings=settings, both_ways=True)
+    for _ in range(FRAMES + 2):
+        stopped.step()
+    stopped.store()
+    assert len(solve.get_result(arm)["frames"]) == FRAMES
+    assert "stopped going back after 2 of 6 frames" in stopped.summary(stopped=True)
 
 
 def test_cli_handler_track_writes_blend_and_exports(ext, synth_take, tmp_path):
@@ -148,3 +179,14 @@ def test_wheel_path_with_a_rig_file_posed_in_front_of_the_camera(ext, scene, syn
     assert "not in front of the camera" not in proc.stderr      # the pose was used
     got = _check_in_fresh_blender(out, tmp_path=tmp_path)
     assert got["rig_actions"] == ["posed"]
+
+
+def test_cli_handler_both_ways(ext, synth_take, tmp_path):
+    # last in this module: its bake leaves an action named after the take in the session
+    cli = import_module(ext.__name__ + ".operators.cli")
+    out = tmp_path / "both.npz"
+    assert cli.execute(["track", str(synth_take), "--npz", str(out), "--both-ways",
+                        "--iterations", "8", "--quiet"]) == 0
+    with np.load(out) as z:
+        assert z["params"].shape == (FRAMES, 26)
+
