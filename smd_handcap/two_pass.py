@@ -4,10 +4,11 @@ pose with the hand it calibrated, and the two poses of each frame averaged.
 Where the depth hardly shows a joint (fingers curling away behind the back of the hand, a
 thumb out of sight) the tracker follows it late: the priors and the motion prediction hold
 the pose while the data pulls weakly. Run backward through time it is late the other way,
-so the mean of the two passes is nearer the truth than either (12 tuning takes x 3
-tracker seeds: forward 3.41 mm, both ways 2.81 mm; 12 mismatched hands x 3 seeds 4.06 ->
-3.26 mm, frames with the worst keypoint under 20 mm 95.8 -> 98.2 %). It costs a second
-pass and is not causal: for takes already recorded, not for live tracking.
+so the mean of the two passes is nearer the truth than either; where one pass fits
+clearly worse, the other is kept (12 tuning takes x 3 tracker seeds: forward 3.41 mm,
+both ways 2.61 mm, frames with the worst keypoint under 20 mm 97.2 -> 98.8 %; 12
+mismatched hands x 3 seeds 4.06 -> 3.04 mm, 95.8 -> 99.0 %). It costs a second pass and is
+not causal: for takes already recorded, not for live tracking.
 
 The backward pass uses the forward pass's calibrated hand (`Tracker.calibrated_model`)
 with calibration off, so both passes' parameters describe the same hand and average
@@ -70,12 +71,22 @@ def run_both_ways(forward: Tracker, take, *, progress=None, should_stop=None) ->
     return out
 
 
+CLEARLY_WORSE = 1.3    # a pass whose rms residual is this many times the other's gives way
+                       # (12 + 12 takes x 3 seeds: 2.81 -> 2.61 mm and 3.26 -> 3.04 mm, frames
+                       # under 20 mm 97.2 -> 98.8 % and 98.2 -> 99.0 %, against the plain mean)
+
+
 def combine(f: FrameResult, b: FrameResult, tracker: Tracker) -> FrameResult:
-    """The mean of one frame's forward and backward results (a pass that lost the frame
-    gives way to the other), keypoints from `tracker`'s calibrated hand at the mean pose."""
+    """One frame's forward and backward results as one: the mean pose, unless one pass fits
+    clearly worse (`CLEARLY_WORSE`) or lost the frame, which then gives way to the other
+    (a pass stuck in a wrong pose would drag the mean halfway there); keypoints from
+    `tracker`'s calibrated hand at that pose."""
     if f.lost or b.lost:
-        keep = b if f.lost and not b.lost else f
-        p = keep.params
+        p = (b if f.lost and not b.lost else f).params
+    elif f.residual_mm > CLEARLY_WORSE * b.residual_mm:
+        p = b.params
+    elif b.residual_mm > CLEARLY_WORSE * f.residual_mm:
+        p = f.params
     else:
         p = mean_pose(f.params, b.params)
     return FrameResult(params=p, keypoints=tracker.keypoints(p), lost=bool(f.lost and b.lost),

@@ -1,4 +1,6 @@
 """Takes solved both ways: the reversed take, the mean of two poses, the combined results."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -49,6 +51,13 @@ def test_a_lost_pass_gives_way(take):
         np.testing.assert_array_equal(r.params, good.params)
         assert r.seconds == pytest.approx(0.05)
     assert combine(bad, bad, tracker).lost
+    other = FrameResult(params=np.full(dofs.N_PARAMS, 0.05), keypoints=np.zeros((21, 3)), lost=False,
+                        seconds=0.02, iterations=30, residual_mm=1.6)
+    np.testing.assert_allclose(combine(good, other, tracker).params,
+                               mean_pose(good.params, other.params))          # alike: the mean
+    worse = replace(other, residual_mm=1.5 * 1.3 + 0.1)
+    for f, b in ((good, worse), (worse, good)):                    # clearly worse gives way
+        np.testing.assert_array_equal(combine(f, b, tracker).params, good.params)
 
 
 SETTINGS = TrackerSettings(iterations=10, calibrate_frames=0)
