@@ -223,14 +223,9 @@ class SolveJob:
     def _step_back(self):
         """One frame of the backward pass: a tracker with the forward pass's calibrated hand,
         started at its last good pose, through the frames in reverse."""
-        from dataclasses import replace
-        from ..smd_handcap.tracker import Tracker
+        from ..smd_handcap.two_pass import backward_tracker
         if self._back is None:
-            self._back = Tracker(self.tracker.calibrated_model(), self.take.intrinsics,
-                                 replace(self.tracker.settings, calibrate_frames=0))
-            start = next((r.params for r in reversed(self._ahead) if not r.lost), None)
-            if start is not None:
-                self._back.start(init_params=start)
+            self._back = backward_tracker(self.tracker, self._ahead, self.take.intrinsics)
         i = len(self.frames) - 1 - len(self._behind)
         frame = self.frames[i]
         t0 = time.perf_counter()

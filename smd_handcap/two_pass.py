@@ -60,10 +60,8 @@ def run_both_ways(forward: Tracker, take, *, progress=None, should_stop=None) ->
                              progress=None if progress is None else (lambda i, _, r: progress(i, 2 * n, r))))
     if len(ahead) < n:
         return ahead
-    start = next((r.params for r in reversed(ahead) if not r.lost), None)
-    backward = Tracker(forward.calibrated_model(), take.intrinsics,
-                       replace(forward.settings, calibrate_frames=0))
-    behind = list(run_tracker(backward, _Reversed(take), init_params=start, should_stop=should_stop,
+    backward = backward_tracker(forward, ahead, take.intrinsics)
+    behind = list(run_tracker(backward, _Reversed(take), should_stop=should_stop,
                               progress=None if progress is None else
                               (lambda j, _, r: progress(n + j, 2 * n, r))))[::-1]
     out = list(ahead[:n - len(behind)])
@@ -74,6 +72,16 @@ def run_both_ways(forward: Tracker, take, *, progress=None, should_stop=None) ->
 CLEARLY_WORSE = 1.3    # a pass whose rms residual is this many times the other's gives way
                        # (12 + 12 takes x 3 seeds: 2.81 -> 2.61 mm and 3.26 -> 3.04 mm, frames
                        # under 20 mm 97.2 -> 98.8 % and 98.2 -> 99.0 %, against the plain mean)
+
+
+def backward_tracker(forward: Tracker, ahead: list[FrameResult], intrinsics) -> Tracker:
+    """The tracker of the backward pass: `forward`'s calibrated hand, calibration off,
+    started at the last pose the forward pass did not lose (else from the depth alone)."""
+    backward = Tracker(forward.calibrated_model(), intrinsics, replace(forward.settings, calibrate_frames=0))
+    start = next((r.params for r in reversed(ahead) if not r.lost), None)
+    if start is not None:
+        backward.start(init_params=start)
+    return backward
 
 
 def combine(f: FrameResult, b: FrameResult, tracker: Tracker) -> FrameResult:
