@@ -221,9 +221,10 @@ class SolveJob:
         return frame
 
     def _step_back(self):
-        """One frame of the backward pass: a tracker with the forward pass's calibrated hand,
-        started at its last good pose, through the frames in reverse."""
-        from ..smd_handcap.two_pass import backward_tracker
+        """One frame of the backward pass (a tracker with the forward pass's calibrated hand,
+        from its last good pose, through the frames in reverse); the frame's solved values
+        become the two passes' combination (two_pass.combine), the forward result is kept."""
+        from ..smd_handcap.two_pass import backward_tracker, combine
         if self._back is None:
             self._back = backward_tracker(self.tracker, self._ahead, self.take.intrinsics)
         i = len(self.frames) - 1 - len(self._behind)
@@ -231,38 +232,27 @@ class SolveJob:
         t0 = time.perf_counter()
         depth, error = self._read(frame)
         self._behind.append(self._back.track(depth, error))
+        r = combine(self._ahead[i], self._behind[-1], self.tracker)
+        self.params[i] = np.asarray(r.params, float)
+        self.kps[i] = np.asarray(r.keypoints, float)
+        self.lost[i] = bool(r.lost)
+        self.resid[i] = float(r.residual_mm)
+        self.scales[i] = float(r.scale)
         self.secs[i] += time.perf_counter() - t0
         return frame
 
-    def _solved(self):
-        """(params, keypoints, lost, residuals, scales) per solved frame: both ways, the
-        frames the backward pass reached are the two passes' mean (two_pass.combine)."""
-        lists = [list(self.params), list(self.kps), list(self.lost), list(self.resid), list(self.scales)]
-        if self._behind:
-            from ..smd_handcap.two_pass import combine
-            n = len(self.frames)
-            for k, back in enumerate(self._behind):
-                i = n - 1 - k
-                r = combine(self._ahead[i], back, self.tracker)
-                for out, value in zip(lists, (np.asarray(r.params, float), np.asarray(r.keypoints, float),
-                                              bool(r.lost), float(r.residual_mm), float(r.scale))):
-                    out[i] = value
-        return lists
-
     def store(self):
         if self.done:
-            params, kps, lost, resid, scales = self._solved()
-            store_result(self.arm, self.take_path, self.done, params, kps, lost,
-                         resid, self.secs, self.camera_world, scales, self.offset)
+            store_result(self.arm, self.take_path, self.done, self.params, self.kps, self.lost,
+                         self.resid, self.secs, self.camera_world, self.scales, self.offset)
 
     def show(self, frame: int):
         """Move the scene to `frame` and put the rig in that frame's solved pose."""
         from .bake import pose_channels
         self.scene.frame_set(frame)
         i = self.done.index(frame)
-        params, _, _, _, scales = self._solved() if self._behind else (self.params, None, None, None, self.scales)
-        chans = pose_channels(self.arm, self.model, params[i][None], self.camera_world,
-                              self.rig_scale, hand_scale=scales[i:i + 1])
+        chans = pose_channels(self.arm, self.model, self.params[i][None], self.camera_world,
+                              self.rig_scale, hand_scale=self.scales[i:i + 1])
         for name, ch in chans.items():
             pb = self.arm.pose.bones[name]
             if pb.rotation_mode != 'QUATERNION':
@@ -272,7 +262,7 @@ class SolveJob:
             pb.scale = ch["scale"][0]
 
     def summary(self, stopped: bool = False) -> str:
-        n, lost = len(self.done), int(np.sum(self._solved()[2]))
+        n, lost = len(self.done), int(np.sum(self.lost))
         if stopped and self._behind:
             what = (f"stopped going back after {len(self._behind)} of {n} frames (kept: the "
                     "others as solved forward)")
