@@ -148,7 +148,8 @@ def refine_digits(problem: DepthProblem, p: np.ndarray, digit_scale: dict, base:
         if n_model == 0:
             break
         a = kinematics.skinning_matrices(model, pose)
-        x_t, jac = kinematics.skin_points_jacobian_t(model, pose, pool.rest[idx], pool.weights[idx])
+        weights = pool.weights[idx]                                   # (N,B)
+        x_t, jac = kinematics.skin_points_jacobian_t(model, pose, pool.rest[idx], weights)
         t = pose[:3, None]
         pts_t = t + scale * (x_t - t)                                 # (3,N) camera m
         jac[3:] *= scale
@@ -157,7 +158,7 @@ def refine_digits(problem: DepthProblem, p: np.ndarray, digit_scale: dict, base:
             bones = dofs.digit_bones(digit)
             head = a[bones[0]] @ np.append(model.bone_rest[bones[0], :3, 3], 1.0)
             foot = t[:, 0] + scale * (head - t[:, 0])
-            share = pool.weights[idx][:, bones].sum(1)
+            share = weights[:, bones].sum(1)
             cols.append(share * (pts_t - foot[:, None]) / ds[digit])
         jac = np.concatenate([jac, np.array(cols)], axis=0)           # (31,3,N)
         step = _gauss_newton_step(problem, pts_t.T, jac, idx, n_model)
