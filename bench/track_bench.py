@@ -82,25 +82,26 @@ def row(name, m):
             f"{m['median']:6.1f} {m['tips']:6.1f} {m['under20']:6.1f} {m['lost']:4d} {m['scale']:5.2f}")
 
 
+MISMATCHED = (("0.9x size", dict(hand_scale=0.9)), ("1.1x size", dict(hand_scale=1.1)),
+              ("fingers ±6%", dict(perturb=0.06)))
+
+
+def bench_takes(frames: int, resolutions, motions, mismatched: bool = True):
+    """(row name, take path) of the benchmark's takes: each motion at each resolution with
+    the matched hand, then (320x240) with each of the MISMATCHED hands."""
+    takes = [(f"{motion} {w}x{h}", take_path(motion, w, h, frames))
+             for w, h in resolutions for motion in motions]
+    if mismatched:
+        takes += [(f"{motion} 320x240 {label}", take_path(motion, 320, 240, frames, **kw))
+                  for label, kw in MISMATCHED for motion in motions]
+    return takes
+
+
 def accuracy_table(frames: int, resolutions, motions, mismatched: bool):
     print("Accuracy and speed (keypoint errors in mm, matched hand unless noted)")
     print(HEADER)
-    rows = []
-    for w, h in resolutions:
-        for motion in motions:
-            m = run(take_path(motion, w, h, frames))
-            rows.append(m)
-            print(row(f"{motion} {w}x{h}", m), flush=True)
-    if mismatched:
-        for label, kw in MISMATCHED:
-            for motion in motions:
-                m = run(take_path(motion, 320, 240, frames, **kw))
-                print(row(f"{motion} 320x240 {label}", m), flush=True)
-    return rows
-
-
-MISMATCHED = (("0.9x size", dict(hand_scale=0.9)), ("1.1x size", dict(hand_scale=1.1)),
-              ("fingers ±6%", dict(perturb=0.06)))
+    for name, path in bench_takes(frames, resolutions, motions, mismatched):
+        print(row(name, run(path)), flush=True)
 
 
 def run_to_run(frames: int, resolutions, motions, seeds=(1, 2), mismatched: bool = True):
@@ -109,12 +110,7 @@ def run_to_run(frames: int, resolutions, motions, seeds=(1, 2), mismatched: bool
     a row that fails with every seed fails for a reason."""
     print(f"\nRun to run: the takes with tracker seeds 0 (above), {', '.join(map(str, seeds))}"
           " (mean mm / % frames < 20 mm)")
-    takes = [(f"{motion} {w}x{h}", take_path(motion, w, h, frames))
-             for w, h in resolutions for motion in motions]
-    if mismatched:
-        takes += [(f"{motion} 320x240 {label}", take_path(motion, 320, 240, frames, **kw))
-                  for label, kw in MISMATCHED for motion in motions]
-    for name, path in takes:
+    for name, path in bench_takes(frames, resolutions, motions, mismatched):
         cells = []
         for seed in seeds:
             m = run(path, TrackerSettings(seed=seed))
@@ -139,11 +135,7 @@ def both_ways(frames: int, resolutions, motions):
     pass's last pose with its calibrated hand, the two averaged): ms are both passes'."""
     print("\nBoth ways (forward, then backward from its last pose, averaged; ms: both passes)")
     print(HEADER)
-    takes = [(f"{motion} {w}x{h}", take_path(motion, w, h, frames))
-             for w, h in resolutions for motion in motions]
-    takes += [(f"{motion} 320x240 {label}", take_path(motion, 320, 240, frames, **kw))
-              for label, kw in MISMATCHED for motion in motions]
-    for name, path in takes:
+    for name, path in bench_takes(frames, resolutions, motions):
         print(row(name, run(path, both_ways=True)), flush=True)
 
 
