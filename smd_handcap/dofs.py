@@ -82,6 +82,12 @@ BONE_INDEX = {name: i for i, name in enumerate(MODEL_BONES)}
 N_BONES = len(MODEL_BONES)
 
 
+def distal_flex(digit: str) -> int:
+    """Index of a digit's distal flexion parameter: the thumb's IP, a finger's PIP (its DIP
+    follows it), the joint that curls with the MCP."""
+    return PARAM_INDEX[f"{digit}_{'ip' if digit == 'thumb' else 'pip'}_flex"]
+
+
 def digit_bones(digit: str) -> list[int]:
     """Indices of the three bones of one digit ('thumb', 'index', ...), base first."""
     return [BONE_INDEX[f"{digit}{k}"] for k in (1, 2, 3)]

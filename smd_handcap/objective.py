@@ -68,9 +68,8 @@ def _synergy_rows():
     this a digit seen end-on trades one joint for the other (a thumb with MCP 0°, IP 90°)."""
     rows = np.zeros((len(dofs.DIGITS), dofs.N_PARAMS))
     for i, d in enumerate(dofs.DIGITS):
-        distal, ratio = ("ip_flex", 1.0) if d == "thumb" else ("pip_flex", PIP_PER_MCP)
-        rows[i, dofs.PARAM_INDEX[f"{d}_{distal}"]] = 1.0
-        rows[i, dofs.PARAM_INDEX[f"{d}_mcp_flex"]] = -ratio
+        rows[i, dofs.distal_flex(d)] = 1.0
+        rows[i, dofs.PARAM_INDEX[f"{d}_mcp_flex"]] = -(1.0 if d == "thumb" else PIP_PER_MCP)
     return rows
 
 

@@ -334,8 +334,7 @@ class Tracker:
         seen = problem.pool.digit_share @ problem.sampler.visible
         self._digit_estimates.append(est)
         for i, d in enumerate(dofs.DIGITS):
-            distal = "ip_flex" if d == "thumb" else "pip_flex"
-            flex = p[dofs.PARAM_INDEX[f"{d}_mcp_flex"]] + p[dofs.PARAM_INDEX[f"{d}_{distal}"]]
+            flex = p[dofs.PARAM_INDEX[f"{d}_mcp_flex"]] + p[dofs.distal_flex(d)]
             if (flex < np.deg2rad(s.digit_max_flex) and seen[i] > s.digit_min_seen
                     and DIGIT_LIMITS[0] < est[d] < DIGIT_LIMITS[1]):
                 self._digit_votes[d].append(est[d])
