@@ -403,6 +403,72 @@ class DepthProblem:
         d2 = np.einsum("ij,ij->i", c, c)[None, :] - 2.0 * target @ c.T    # + |target|², same per row
         self._set_pairs(cand[np.argmin(d2, axis=1)], target)
 
+    def gauss_newton_system(self, p: np.ndarray, idx: np.ndarray, point_weight: float = 1.0,
+                            pair_weight: float = 1.0, with_matrix: bool = True):
+        """(value, g (26,), H (26,26) or None) of this objective at p on a fixed point set:
+        pool points `idx (N,)` and the current data pairs, each weighted `point_weight` and
+        `pair_weight` (`evaluate` is the case of this iteration's sample set and weights 1),
+        with the priors, crossing and collision terms. H is the Gauss-Newton matrix
+        Σ w Jᵀ H_E J plus the terms' own, built as AᵀA from whitened rows (one per
+        depth-matched point along its normal, two per background point, three per pair);
+        the Huber weights are taken at p (IRLS), so `value` is the cost they stand for."""
+        n_model = len(idx)
+        packed = np.ascontiguousarray(np.concatenate([self.pool.packed.take(idx, axis=0),
+                                                      self._corr_packed]).T)   # (4B,N+M)
+        if with_matrix:
+            x, jac = kinematics.apply_rows(kinematics.jacobian_rows(self.model, p), packed)
+        else:                              # the points alone: skinning, no Jacobian rows
+            a = kinematics.skinning_matrices(self.model, p)                    # (B,3,4)
+            x, jac = a.transpose(1, 0, 2).reshape(3, -1) @ packed, None        # (3,N+M)
+        if self.scale != 1.0:
+            t = p[:3, None]
+            x = t + self.scale * (x - t)
+            if jac is not None:
+                jac[3:] *= self.scale
+        r_model, matched, n = residuals_t(self.obs, np.ascontiguousarray(x[:, :n_model]), self.edge_px,
+                                           self.occlusion_of(idx))
+        r = np.concatenate([r_model, x[:, n_model:] - self._corr_target_t], axis=1)
+        wgt = self._robust_weights(r, axis=0)
+        wgt[:n_model] *= point_weight
+        wgt[n_model:] *= pair_weight * self.data_weight
+        value = 0.5 * float(np.vdot(r * wgt, r))
+        qp = self._prior_q @ p if (self.prior or self.synergy) else None
+        if qp is not None:
+            value += 0.5 * float(qp @ p)
+        cross = _CROSSING_ROWS @ p - CROSSING_SLACK if self.crossing else np.zeros(0)
+        on = cross > 0
+        value += 0.5 * self.crossing * float(cross[on] @ cross[on])
+        hit = pen = None
+        if self._collision is not None:
+            p0, pen0, grad = self._collision
+            pen = pen0 + (p - p0) @ grad
+            hit = pen > 0
+            value += 0.5 * self.collision * float(pen[hit] @ pen[hit])
+        if not with_matrix:
+            return value, None, None
+        g = jac.reshape(len(jac), -1) @ (r * wgt).reshape(-1)
+        root = np.sqrt(wgt)
+        jm = jac[:, :, :n_model]
+        rows = np.concatenate([np.einsum("pin,in->pn", jm, n) * (root[:n_model] * matched),
+                               (jm[:, :2] * (root[:n_model] * ~matched)).reshape(len(jac), -1),
+                               (jac[:, :, n_model:] * root[n_model:]).reshape(len(jac), -1)], axis=1)
+        h = rows @ rows.T
+        if qp is not None:
+            g += qp
+            h += self._prior_q
+        if on.any():
+            c = _CROSSING_ROWS[on]
+            g += self.crossing * (cross[on] @ c)
+            h += self.crossing * (c.T @ c)
+        if hit is not None and hit.any():
+            grad = self._collision[2][:, hit]
+            g += self.collision * (grad @ pen[hit])
+            h += self.collision * (grad @ grad.T)
+        if self.active is not None:        # frozen parameters: no gradient, no coupling
+            g = np.where(self.active, g, 0.0)
+            h = h * np.outer(self.active, self.active)
+        return value, g, h
+
     def gn_diagonal(self, p: np.ndarray) -> np.ndarray:
         """(26,) diagonal of the Gauss-Newton matrix Σ Jᵀ H_E J over one iteration's worth of
         points, averaged over every visible pool point (deterministic): the curvature that

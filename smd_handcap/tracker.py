@@ -23,6 +23,7 @@ from .camera import Intrinsics
 from .hand_model import HandModel
 from .objective import DepthProblem
 from .observation import make_observation
+from .polish import polish
 from .sampling import Sampler, make_pool, posed_pool
 from .settings import FrameResult, TrackerSettings
 
@@ -283,7 +284,8 @@ class Tracker:
 
         def callback(iteration, p, value):
             history.append(p)
-            if iteration < start or s.tol <= 0:
+            # (the solver skips the callback on a step it takes back: count what is here)
+            if iteration < start or s.tol <= 0 or len(history) <= s.drift_window:
                 return False
             drift = p - history[-1 - s.drift_window]
             drift *= inv_scale
@@ -362,7 +364,7 @@ class Tracker:
         """Solve a tracking frame; if the fit ends clearly worse than the prediction (a bad
         sample set sent the adapted step sizes off), solve again from the prediction with
         fresh step sizes and keep the better fit."""
-        p, iters, problem = self._solve(depth, p0)
+        p, iters, problem = self._solve(depth, p0, finish=True)
         if problem is None:
             return p, iters, problem
         fit = problem.fit_report(p)
@@ -370,7 +372,7 @@ class Tracker:
             before, after = problem.fit_report(p0).badness, fit.badness
             if after > max(2.0 * before, before + 0.003):
                 self.opt.reset()
-                p2, iters2, problem2 = self._solve(depth, p0, obs=problem.obs)
+                p2, iters2, problem2 = self._solve(depth, p0, obs=problem.obs, finish=True)
                 fit2 = problem2.fit_report(p2)
                 if fit2.badness < after:
                     p, problem, fit = p2, problem2, fit2
@@ -378,7 +380,11 @@ class Tracker:
         problem.last_fit = fit
         return p, iters, problem
 
-    def _solve(self, depth, p0, iterations=None, obs=None, active=None, near=False):
+    def _solve(self, depth, p0, iterations=None, obs=None, active=None, near=False, finish=False):
+        """(params, iterations, problem) of an SMD solve from p0 on this frame (`obs`: its
+        observation if made already; `active`: the parameters solved, None all; `near`: step
+        sizes fresh from the curvature at p0); `finish`: a tracking solve, whose pose the
+        deterministic steps of polish.py finish (`polish_steps`) before it votes on the size."""
         skinning = posed = None
         if obs is None:
             obs, skinning, posed = self._segment(depth, p0)
@@ -395,6 +401,8 @@ class Tracker:
         # mean over the last iterations is closer to it than the last iterate
         tail = stop.history[-self.settings.average_last:] + [res.p]
         p = problem.constrain(np.mean(tail, axis=0)) if len(stop.history) >= 2 * self.settings.average_last else res.p
+        if finish and self.settings.polish_steps:
+            p = polish(problem, p, self.settings.polish_steps)
         if self.calibrating and active is None:
             self._calibrate(problem, p)
         return p, res.n_iter, problem

@@ -309,3 +309,33 @@ def test_calibrated_model_is_the_tracked_hand():
     for p in synth.motion_params("grasp", 20)[::6]:
         np.testing.assert_allclose(kinematics.keypoints(hand, p), tracker.keypoints(p), atol=1e-12)
     assert not np.allclose(kinematics.keypoints(model, p), tracker.keypoints(p), atol=1e-3)
+
+
+def test_convergence_rule_copes_with_iterations_it_was_not_shown():
+    """SMD skips the callback on a step it takes back (a non-finite objective, a blow-up):
+    the iteration count then runs ahead of the poses the stop rule has seen. It waits
+    for a full drift window instead of indexing past its history (an IndexError that
+    stopped a benchmark run)."""
+    tracker = Tracker(default_hand(), Intrinsics.default(160, 120))
+    stop = tracker._convergence()
+    p = np.zeros(dofs.N_PARAMS)
+    window = tracker.settings.drift_window
+    assert not any(stop(20 + i, p, 0.0) for i in range(window))     # history too short
+    assert stop(20 + window, p, 0.0)                                 # then: no drift, stop
+    moving = tracker._convergence()
+    assert not any(moving(20 + i, p + i * 0.01, 0.0) for i in range(2 * window))
+
+
+def test_tracking_frames_are_finished_by_the_polish_steps(grasp_take):
+    """A tracking frame's pose is the SMD solve finished by polish.py's deterministic steps
+    (the thumb held); polish_steps=0 is SMD alone, and the two differ on the same frames."""
+    take, gt = grasp_take
+    runs = {}
+    for steps in (0, 2):
+        runs[steps] = list(track_take(take, default_hand(), TrackerSettings(calibrate_frames=0, polish_steps=steps),
+                                      init_params=gt["params"][0]))
+    assert not any(r.lost for r in runs[0] + runs[2])
+    p0 = np.stack([r.params for r in runs[0]])
+    p2 = np.stack([r.params for r in runs[2]])
+    assert np.abs(p2[1:] - p0[1:]).max() > 1e-4
+    assert mean_error_mm(runs[2], gt) < 8.0
