@@ -11,9 +11,10 @@ import numpy as np
 @dataclass
 class TrackerSettings:
     optimiser: str = "smd"            # 'smd' | 'gd' | 'bfgs' | 'powell' | 'apf'
-    iterations: int = 36              # at most, per frame (12 takes x 2 seeds: 40 -> 38 the same
-                                      #   accuracy, 5.1 vs 4.8 mm, and 2 ms per frame less; 38 -> 36
-                                      #   with polish_steps: 1.4 ms less, see there)
+    iterations: int = 34              # at most, per frame (12 takes x 2 seeds: 40 -> 38 the same
+                                      #   accuracy, 5.1 vs 4.8 mm, and 2 ms per frame less; 38 -> 34
+                                      #   to pay for polish_steps, see there: the benchmark's median
+                                      #   was 32.1-33.6 ms a frame at 36)
     tol: float = 0.5                  # converged when the pose drifts < tol·PARAM_SCALE over
     drift_window: int = 5             #   this many iterations (net drift, not the noisy steps)
     min_iterations: int = 10          #   and at least this many were done
@@ -23,8 +24,9 @@ class TrackerSettings:
                                       #   SMD alone). 12 tuning + 12 mismatched takes x 3 seeds, mean
                                       #   mm / % frames < 20 mm: SMD alone 3.41 / 97.2 and 4.06 / 95.8;
                                       #   2 steps 3.07 / 98.5, 3.77 / 97.1 at 38 iterations (+3 ms a
-                                      #   frame), 3.17 / 98.0, 3.99 / 96.4 at 36 (+1.4 ms), 3.20 / 97.4,
-                                      #   3.78 / 96.0 at 35; 1 step 3.06 / 98.2, 3.91 / 96.4; the thumb
+                                      #   frame), 3.17 / 98.0, 3.99 / 96.4 at 36, 3.20 / 97.4, 3.78 /
+                                      #   96.0 at 35, at 34 see the closing note; 1 step 3.06 / 98.2,
+                                      #   3.91 / 96.4; the thumb
                                       #   finished too 3.03 / 98.6, 3.87 / 94.4; the palm alone no gain
     first_step: float = 0.3           # fresh SMD step sizes: this share of a Gauss-Newton step
     reset_steps_after_init: bool = True   # tracking after a (re-)initialisation starts from them
