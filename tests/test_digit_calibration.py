@@ -100,12 +100,13 @@ def test_refine_digits_lengthens_a_long_and_shortens_a_short_finger(model):
 
 def test_tracker_votes_digit_lengths_once_the_size_is_known(model, tmp_path):
     from smd_handcap.take import Take
-    synth.synth_take(tmp_path, "tap", frames=8, width=320, height=240, seed=1, digit_scale=LONG_INDEX)
+    # 6 vote frames: with 4, a digit's third vote (it needs 3) came and went with tracking changes
+    synth.synth_take(tmp_path, "tap", frames=10, width=320, height=240, seed=1, digit_scale=LONG_INDEX)
     take = Take.open(tmp_path)
-    tracker = Tracker(model, take.intrinsics, TrackerSettings(calibrate_frames=2, calibrate_digits=4))
+    tracker = Tracker(model, take.intrinsics, TrackerSettings(calibrate_frames=2, calibrate_digits=6))
     for frame in take.frames():
         tracker.track(frame.depth)
-    assert len(tracker._scale_estimates) == 2 and len(tracker._digit_estimates) == 4
+    assert len(tracker._scale_estimates) == 2 and len(tracker._digit_estimates) == 6
     assert not tracker.calibrating
     # every vote frame refined every digit; the tapping index (flexed) was not kept
     assert np.median([e["index"] for e in tracker._digit_estimates]) > 1.03
