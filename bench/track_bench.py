@@ -161,7 +161,9 @@ def reused_hand(frames: int, motions, calibrate_on: str = "tap"):
 
 
 def baselines(frames: int):
-    """The paper's comparison (§5.2, Table 1) on one grasp take: same tracker, other optimisers."""
+    """The paper's comparison (§5.2, Table 1) on one grasp take: same tracker, other optimisers,
+    without the deterministic finish (polish.py would finish every one of them alike); the
+    product's default, SMD and the finish, as the last row."""
     path = take_path("grasp", 320, 240, max(frames, 30))
     print(f"\nBaselines on {path.name}, first {frames} frames (ratio = ms per frame / SMD's)")
     print(f"{'optimiser':12s} {'ms/f':>8s} {'ratio':>6s} {'mean mm':>8s} {'<20mm':>6s} {'lost':>5s}")
@@ -179,11 +181,13 @@ def baselines(frames: int):
         ("gd 12 it", TrackerSettings(optimiser="gd", iterations=12)),
         ("smd 20 it", TrackerSettings(iterations=20)),
         ("gd 20 it", TrackerSettings(optimiser="gd", iterations=20)),
+        ("smd+polish", TrackerSettings()),
     ]
     base = None
     for name, s in configs:
         # a matched hand, no size calibration: its search would cost the same on every row
-        m = run(path, replace(s, calibrate_frames=0), frames)
+        finish = s.polish_steps if name.endswith("+polish") else 0
+        m = run(path, replace(s, calibrate_frames=0, polish_steps=finish), frames)
         base = base or m["ms"]
         print(f"{name:12s} {m['ms']:8.1f} {m['ms'] / base:6.2f} {m['mean']:8.1f} {m['under20']:6.1f} {m['lost']:5d}", flush=True)
 
