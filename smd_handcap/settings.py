@@ -25,9 +25,10 @@ class TrackerSettings:
                                       #   mm / % frames < 20 mm: SMD alone 3.41 / 97.2 and 4.06 / 95.8;
                                       #   2 steps 3.07 / 98.5, 3.77 / 97.1 at 38 iterations (+3 ms a
                                       #   frame), 3.17 / 98.0, 3.99 / 96.4 at 36, 3.20 / 97.4, 3.78 /
-                                      #   96.0 at 35, at 34 see the closing note; 1 step 3.06 / 98.2,
-                                      #   3.91 / 96.4; the thumb
-                                      #   finished too 3.03 / 98.6, 3.87 / 94.4; the palm alone no gain
+                                      #   96.0 at 35, 3.47 / 98.3, 3.90 / 96.5 at 34 (one seed's tap
+                                      #   take 16 mm, a few frames far off); 1 step 3.06 / 98.2,
+                                      #   3.91 / 96.4; the thumb finished too 3.03 / 98.6, 3.87 /
+                                      #   94.4; the palm alone no gain
     first_step: float = 0.3           # fresh SMD step sizes: this share of a Gauss-Newton step
     reset_steps_after_init: bool = True   # tracking after a (re-)initialisation starts from them
     jacobian_every: int = 2           # finger Jacobian blocks fresh every k-th iteration, lagged
