@@ -22,13 +22,15 @@ SCALE_LIMITS = (0.8, 1.25)      # hand size relative to the model
 PAIRS = 300                     # hand pixels paired with the model for a size estimate
 
 
-def _dense_visibility(problem: DepthProblem, p: np.ndarray, posed=None, pixels=None) -> np.ndarray:
-    """The visibility pass at p (`posed`: posed_pool's arrays there, if known) with PAIRS
-    data pairs instead of the tracker's few (the estimate is deterministic, on all of
-    them); returns the visible pool points (P,) bool. `pixels`: a seed for drawing the
-    paired hand pixels (the same for every call with it), else the problem's own draws."""
+def dense_visibility(problem: DepthProblem, p: np.ndarray, posed=None, pixels=None,
+                     pairs: int = PAIRS) -> np.ndarray:
+    """The visibility pass at p (`posed`: posed_pool's arrays there, if known) with `pairs`
+    data pairs instead of the tracker's few (a deterministic estimate on all of them: the
+    size votes here, polish.py's finish); returns the visible pool points (P,) bool.
+    `pixels`: a seed for drawing the paired hand pixels (the same for every call with it),
+    else the problem's own draws."""
     saved = problem.data_points, problem.rng
-    problem.data_points = PAIRS
+    problem.data_points = pairs
     if pixels is not None:
         problem.rng = np.random.default_rng(pixels)
     vis = problem.update_visibility(p, posed=posed)
@@ -43,7 +45,7 @@ def size_cost(problem: DepthProblem, p: np.ndarray, scale: float) -> float:
     posed = posed_pool(problem.model, p, problem.pool, scale)
     saved = problem.scale
     problem.scale = scale
-    vis = _dense_visibility(problem, p, posed)
+    vis = dense_visibility(problem, p, posed)
     problem.scale = saved
     idx = np.flatnonzero(vis)
     if len(idx) == 0 or len(problem.corr_idx) == 0:
@@ -103,7 +105,7 @@ def refine_scale(problem: DepthProblem, p: np.ndarray, scale: float, iterations:
     all visible pool points and PAIRS hand pixels paired with their nearest visible model
     point (`_gauss_newton_step`)."""
     model, pool = problem.model, problem.pool
-    vis = _dense_visibility(problem, p)
+    vis = dense_visibility(problem, p)
     idx = np.concatenate([np.flatnonzero(vis), problem.corr_idx])
     n_model = int(vis.sum())
     x = np.append(p, scale)
@@ -142,7 +144,7 @@ def refine_digits(problem: DepthProblem, p: np.ndarray, digit_scale: dict, base:
     for _ in range(iterations):
         model, pool = base.scaled(1.0, ds), base_pool.stretched(base, ds)
         problem.model, problem.pool = model, pool
-        vis = _dense_visibility(problem, pose, pixels=0)
+        vis = dense_visibility(problem, pose, pixels=0)
         idx = np.concatenate([np.flatnonzero(vis), problem.corr_idx])
         n_model = int(vis.sum())
         if n_model == 0:

@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import dofs
+from .calibration import dense_visibility
 from .objective import DepthProblem
 
 POINTS = 150        # visible model points at most (every k-th): all of them fitted the tuning
@@ -40,10 +41,7 @@ def polish(problem: DepthProblem, p: np.ndarray, steps: int, points: int = POINT
     collision model made at p."""
     if steps <= 0:
         return p
-    saved = problem.data_points
-    problem.data_points = pairs
-    visible = problem.update_visibility(p)
-    problem.data_points = saved
+    visible = dense_visibility(problem, p, pairs=pairs)
     idx = np.flatnonzero(visible)
     idx = idx[::max(1, -(-len(idx) // points))]
     if len(idx) == 0:

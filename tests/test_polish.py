@@ -4,33 +4,18 @@ bring a perturbed pose back towards the truth on a rendered frame."""
 import numpy as np
 import pytest
 
-from smd_handcap import dofs, kinematics, synth
-from smd_handcap.camera import Intrinsics
-from smd_handcap.default_hand import default_hand
-from smd_handcap.objective import DepthProblem
-from smd_handcap.observation import make_observation
+from smd_handcap import dofs, kinematics
 from smd_handcap.polish import polish
-from smd_handcap.sampling import Sampler, make_pool
+from tests.test_objective import frame  # noqa: F401  (the rendered grasp frame, a fixture)
+from tests.test_objective import make_problem as plain_problem
 
-
-@pytest.fixture(scope="module")
-def frame():
-    model = default_hand()
-    intr = Intrinsics.default(160, 120)
-    p = synth.motion_params("grasp", 1)[0]
-    depth = synth.render_frame(model, p, intr, forearm=False, wall_z=None)
-    return model, intr, p, depth
+# every term of the objective on, as the tracker sets them (settings.py)
+ALL_TERMS = dict(robust=0.02, edge_px=1.5, data_points=20, prior=2e-5, synergy=3e-4,
+                 crossing=1e-2, collision=30.0, occlusion=0.02)
 
 
 def make_problem(frame, **kw):
-    model, intr, p, depth = frame
-    obs = make_observation(depth, depth > 0, intr)
-    pool = make_pool(model, 40)
-    sampler = Sampler(pool, model.n_bones, seed=1)
-    settings = dict(robust=0.02, edge_px=1.5, data_points=20, prior=2e-5, synergy=3e-4,
-                    crossing=1e-2, collision=30.0, occlusion=0.02)
-    settings.update(kw)
-    return DepthProblem(model, pool, sampler, obs, **settings), p
+    return plain_problem(frame, **{**ALL_TERMS, **kw})
 
 
 def off_pose(p):
