@@ -2,10 +2,15 @@
 that explains it best.
 
 The person is not the model: the tracker scales the model about the wrist by one global
-factor (`Tracker.scale`), voted on over the first clearly tracked frames. A vote is a search
-over the size cost at the tracked pose (`scale_search`), a Gauss-Newton refinement of pose
-and size together (`refine_scale`), and a finer search there. With given keypoints the size
-comes from their wrist-to-MCP spans instead (`keypoint_scale`).
+factor (`Tracker.scale`), voted on over the first clearly tracked frames. A vote fits pose
+and size together by Gauss-Newton (`fit_size`), then compares the sizes just around that one
+with the pose fitted anew at each (`size_profile`). With given keypoints the size comes from
+their wrist-to-MCP spans instead (`keypoint_scale`).
+
+Why not a search over the size at the tracked pose: that pose was fitted at the current
+size, so the search found the current size again (a 1.1x hand seen from the back voted 1.00,
+its fingers curled a little more to make up the length). And the size cost is taken with
+care for two biases it had (`size_cost`).
 """
 from __future__ import annotations
 
@@ -20,6 +25,10 @@ SCALE_LIMITS = (0.8, 1.25)      # hand size relative to the model
 
 
 PAIRS = 300                     # hand pixels paired with the model for a size estimate
+WRIST_ZONE = 0.02               # m: model points and hand pixels this near the wrist plane do not
+                                #   count for the size (the segmentation cuts the forearm off at
+                                #   the tracked wrist, so there the data follow the model)
+_MIDDLE_MCP = dofs.KEYPOINT_NAMES.index("middle_mcp")
 
 
 def dense_visibility(problem: DepthProblem, p: np.ndarray, posed=None, pixels=None,
@@ -38,22 +47,45 @@ def dense_visibility(problem: DepthProblem, p: np.ndarray, posed=None, pixels=No
     return vis
 
 
+def _size_set(problem: DepthProblem, p: np.ndarray, scale: float):
+    """What a size is judged on at pose p for a hand of `scale` (left set on the problem,
+    with its visibility, data pairs and `problem.scale`): (posed_pool's arrays, the visible
+    pool points (N,) and pair normals (M,3), unit, of the pairs kept). The pairs are drawn
+    from the same hand pixels for every size and pose compared; neither pool points nor
+    pixels within WRIST_ZONE of the wrist plane count."""
+    posed = posed_pool(problem.model, p, problem.pool, scale)
+    problem.scale = scale
+    vis = dense_visibility(problem, p, posed, pixels=0)
+    kp = kinematics.keypoints(problem.model, p)
+    wrist = kp[0]
+    forward = kp[_MIDDLE_MCP] - wrist                     # the wrist keypoint does not scale
+    forward /= np.linalg.norm(forward)
+    idx = np.flatnonzero(vis)
+    idx = idx[(posed[0][idx] - wrist) @ forward > WRIST_ZONE]
+    keep = (problem.corr_target - wrist) @ forward > WRIST_ZONE
+    problem._set_pairs(problem.corr_idx[keep], problem.corr_target[keep])
+    normals = posed[1][problem.corr_idx]
+    normals = normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    return posed, idx, normals
+
+
 def size_cost(problem: DepthProblem, p: np.ndarray, scale: float) -> float:
     """How badly a hand of `scale` at pose p explains the frame, both ways: the mean robust
     squared residual of the visible model points (model -> data) plus that of PAIRS hand
-    pixels paired with their nearest visible model point (data -> model), m²."""
-    posed = posed_pool(problem.model, p, problem.pool, scale)
+    pixels from their nearest visible model point's tangent plane (data -> model), m².
+    Measured to the plane, not to the point: the distance to the nearest of the pool's
+    sparse points has a floor that grows with the hand (its points spread out), and was
+    most of the cost (25 of 28 mm² at the true pose of a 1.1x hand; to the plane 4 mm²,
+    the true size then costs least, as it did not before). Leaves `problem.scale` as it was."""
     saved = problem.scale
-    problem.scale = scale
-    vis = dense_visibility(problem, p, posed)
+    posed, idx, normals = _size_set(problem, p, scale)
     problem.scale = saved
-    idx = np.flatnonzero(vis)
     if len(idx) == 0 or len(problem.corr_idx) == 0:
         return np.inf
     r, _, _ = residuals(problem.obs, posed[0][idx], problem.edge_px, problem.occlusion_of(idx))
-    data = posed[0][problem.corr_idx] - problem.corr_target
+    gap = np.einsum("ij,ij->i", posed[0][problem.corr_idx] - problem.corr_target, normals)
     return float(_huber(np.einsum("ij,ij->i", r, r), problem.robust).mean()
-                 + _huber(np.einsum("ij,ij->i", data, data), problem.robust).mean())
+                 + _huber(gap * gap, problem.robust).mean())
 
 
 def _huber(e2: np.ndarray, robust: float | None) -> np.ndarray:
@@ -64,35 +96,32 @@ def _huber(e2: np.ndarray, robust: float | None) -> np.ndarray:
     return np.where(e2 < robust ** 2, e2, 2 * robust * np.sqrt(e2) - robust ** 2)
 
 
-def scale_search(problem: DepthProblem, p: np.ndarray, scale: float, span: float = 0.1,
-                 steps: int = 7) -> float:
-    """The hand scale minimising `size_cost` at pose p over scale · [1 − span, 1 + span]:
-    a grid, then a parabola through the best point and its neighbours. A Gauss-Newton step
-    on the scale barely moves it (the data pairs are made at the starting size, and the
-    point-to-plane residuals slide along the surface); the cost itself has its minimum at
-    the true size (checked at the true pose of 0.9x and 1.1x hands)."""
-    grid = np.clip(scale * np.linspace(1 - span, 1 + span, steps), *SCALE_LIMITS)
-    return _parabola_minimum(grid, np.array([size_cost(problem, p, s) for s in grid]))
-
-
 def _gauss_newton_step(problem: DepthProblem, pts: np.ndarray, jac: np.ndarray, idx: np.ndarray,
-                       n_model: int, damping: float = 1e-3) -> np.ndarray:
+                       n_model: int, balance: float = 0.3, pair_normals: np.ndarray | None = None,
+                       damping: float = 1e-3) -> np.ndarray:
     """A damped Gauss-Newton step (K,) for pool points `idx` at `pts (N,3)` m with Jacobian
     `jac (K,3,N)`: the first `n_model` are visible model points (model -> data, point to
-    plane), the rest are `problem`'s data pairs (data -> model, point to point), the two
-    directions weighted equally: the first alone shrinks a hand into the silhouette, the
-    second alone grows it."""
+    plane), the rest are `problem`'s data pairs (data -> model: point to point, or to the
+    model's tangent plane with `pair_normals (M,3)`), weighing `balance` times as much as the
+    model points together: the first alone shrinks a hand into the silhouette, the second
+    alone grows it."""
     k = jac.shape[0]
-    balance = np.ones(len(idx))
-    balance[n_model:] = 0.3 * n_model / max(len(idx) - n_model, 1)
+    weight = np.ones(len(idx))
+    weight[n_model:] = balance * n_model / max(len(idx) - n_model, 1)
     r_m, matched, n = residuals(problem.obs, pts[:n_model], problem.edge_px,
                                 problem.occlusion_of(idx[:n_model]))
     r = np.concatenate([r_m, pts[n_model:] - problem.corr_target])
-    w = problem._robust_weights(r) * balance
+    w = problem._robust_weights(r) * weight
     jn = jac.transpose(2, 1, 0)                                       # (N,3,K)
-    # H_E per point: n nᵀ where depth matched, diag(1,1,0) on background, I for data
+    # H_E per point: n nᵀ where depth matched, diag(1,1,0) on background, I (or the model's
+    # n nᵀ) for data
     proj = np.where(matched[:, None, None], n[:, :, None] * n[:, None, :], np.diag([1.0, 1.0, 0.0]))
-    proj = np.concatenate([proj, np.broadcast_to(np.eye(3), (len(r) - n_model, 3, 3))])
+    if pair_normals is None:
+        pair_proj = np.broadcast_to(np.eye(3), (len(r) - n_model, 3, 3))
+    else:
+        pair_proj = pair_normals[:, :, None] * pair_normals[:, None, :]
+        r[n_model:] = np.einsum("mij,mj->mi", pair_proj, r[n_model:])
+    proj = np.concatenate([proj, pair_proj])
     hj = proj @ jn                                                    # (N,3,K)
     jw = (jn * w[:, None, None]).reshape(-1, k)
     h = jw.T @ hj.reshape(-1, k)
@@ -100,26 +129,46 @@ def _gauss_newton_step(problem: DepthProblem, pts: np.ndarray, jac: np.ndarray, 
     return np.linalg.solve(h + damping * np.diag(np.diag(h) + 1e-12), -g)
 
 
-def refine_scale(problem: DepthProblem, p: np.ndarray, scale: float, iterations: int = 4):
-    """(scale, params) after damped Gauss-Newton on pose + hand scale about the wrist, with
-    all visible pool points and PAIRS hand pixels paired with their nearest visible model
-    point (`_gauss_newton_step`)."""
+def fit_size(problem: DepthProblem, p: np.ndarray, scale: float, iterations: int = 6,
+             fit_scale: bool = True):
+    """(scale, params) after damped Gauss-Newton on the pose and (`fit_scale`) the hand's
+    scale about the wrist on `size_cost`'s terms, the visibility and data pairs made anew at
+    every iteration (`_size_set`): a hand grown at a fixed pairing only stretches onto the
+    pixels it was paired with. Leaves `problem.scale` as it was."""
     model, pool = problem.model, problem.pool
-    vis = dense_visibility(problem, p)
-    idx = np.concatenate([np.flatnonzero(vis), problem.corr_idx])
-    n_model = int(vis.sum())
-    x = np.append(p, scale)
+    saved = problem.scale
+    x, s = np.array(p, float), float(scale)
     for _ in range(iterations):
-        pose, s = x[:26], x[26]
-        x_t, jac = kinematics.skin_points_jacobian_t(model, pose, pool.rest[idx], pool.weights[idx])
-        t = pose[:3, None]
-        offset = x_t - t
+        _, idx, normals = _size_set(problem, x, s)
+        n_model = len(idx)
+        if n_model == 0:
+            break
+        idx = np.concatenate([idx, problem.corr_idx])
+        x_t, jac = kinematics.skin_points_jacobian_t(model, x, pool.rest[idx], pool.weights[idx])
+        t = x[:3, None]
+        offset = x_t - t                                              # (3,N) about the wrist
         jac[3:] *= s
-        jac = np.concatenate([jac, offset[None]], axis=0)             # (27,3,N)
-        x = x + _gauss_newton_step(problem, (t + s * offset).T, jac, idx, n_model)
-        x[:26] = dofs.constrain(x[:26])
-        x[26] = np.clip(x[26], *SCALE_LIMITS)
-    return float(x[26]), x[:26]
+        if fit_scale:
+            jac = np.concatenate([jac, offset[None]], axis=0)         # (27,3,N)
+        step = _gauss_newton_step(problem, (t + s * offset).T, jac, idx, n_model, balance=1.0,
+                                  pair_normals=normals, damping=1e-2)
+        x = dofs.constrain(x + step[:26])
+        if fit_scale:
+            s = float(np.clip(s + step[26], *SCALE_LIMITS))
+    problem.scale = saved
+    return s, x
+
+
+def size_profile(problem: DepthProblem, p: np.ndarray, scale: float, span: float = 0.03,
+                 iterations: int = 3):
+    """(scale, params): the best of scale · (1 − span, 1, 1 + span), each with the pose
+    fitted at that size (`fit_size`, the size held), moved to the vertex of the parabola
+    through their `size_cost`s. Gauss-Newton on pose and size together stops ~1-2 % short
+    of the size (12 takes: 0.9x voted 0.87-0.90, 1.1x 1.07-1.09); this profile does not."""
+    grid = np.clip(scale * np.array([1 - span, 1.0, 1 + span]), *SCALE_LIMITS)
+    fits = [fit_size(problem, p, s, iterations, fit_scale=False)[1] for s in grid]
+    cost = np.array([size_cost(problem, q, s) for q, s in zip(fits, grid)])
+    return _parabola_minimum(grid, cost), fits[int(np.argmin(cost))]
 
 
 DIGIT_LIMITS = (0.85, 1.15)     # a digit's length relative to the (globally scaled) model

@@ -17,8 +17,7 @@ import numpy as np
 
 from . import dofs, init, kinematics, segment
 from ._solver import solver
-from .calibration import (DIGIT_LIMITS, SCALE_LIMITS, keypoint_scale, refine_digits, refine_scale,
-                          scale_search)
+from .calibration import DIGIT_LIMITS, SCALE_LIMITS, fit_size, keypoint_scale, refine_digits, size_profile
 from .camera import Intrinsics
 from .hand_model import HandModel
 from .objective import DepthProblem
@@ -294,14 +293,14 @@ class Tracker:
         return callback
 
     def _calibrate(self, problem, p) -> None:
-        """Hand size: a search over the scale at the tracked pose (`scale_search`), the pose
-        refined at that size (`refine_scale`), a finer search there; deterministic, on every
-        visible model point and hand-pixel pairs (the stochastic 45-point objective is too
-        noisy to separate size from pose). Only a clearly tracked frame votes; the scale is
-        the median of the votes. Then, with the size fixed and if asked for
-        (`calibrate_digits`), each digit's length (`_digit_vote`): voted on alongside the
-        size, at poses fitted with a hand of the wrong size, a 0.9x hand's fingers came out
-        5 % long (and right at its true poses)."""
+        """Hand size: pose and size fitted together from the tracked pose (`fit_size`), then
+        the sizes around that one compared with the pose fitted anew at each (`size_profile`);
+        deterministic, on every visible model point and hand-pixel pairs (the stochastic
+        45-point objective is too noisy to separate size from pose). Only a clearly tracked
+        frame votes; the scale is the median of the votes. Then, with the size fixed and if
+        asked for (`calibrate_digits`), each digit's length (`_digit_vote`): voted on
+        alongside the size, at poses fitted with a hand of the wrong size, a 0.9x hand's
+        fingers came out 5 % long (and right at its true poses)."""
         fit = problem.fit_report(p)
         if not (fit.rms < 0.006 and fit.explained > 0.8):
             return
@@ -309,9 +308,8 @@ class Tracker:
             if fit.rms < 0.005 and fit.coverage > 0.8 and fit.explained > 0.85:
                 self._digit_vote(problem, p)
             return
-        s_new = scale_search(problem, p, self.scale)
-        s_new, p_new = refine_scale(problem, p, s_new)          # the pose follows the new size
-        s_new = scale_search(problem, p_new, s_new, span=0.04, steps=5)
+        s_new, p_new = fit_size(problem, p, self.scale)
+        s_new, p_new = size_profile(problem, p_new, s_new)
         problem.scale = s_new
         good = problem.fit_report(p_new)
         problem.scale = self.scale
@@ -319,6 +317,7 @@ class Tracker:
             self._scale_estimates.append(float(np.clip(s_new, *SCALE_LIMITS)))
             self.scale = float(np.median(self._scale_estimates))
             problem.scale = self.scale
+        problem.update_visibility(p)       # its visibility and data pairs at the tracked pose again
 
     def _digit_vote(self, problem, p) -> None:
         """Each digit's length refined with the pose at p (`refine_digits`), kept for the

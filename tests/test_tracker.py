@@ -194,23 +194,48 @@ def test_palm_side_of_a_pose():
     assert not init.palm_faces_camera(model, p)
 
 
-@pytest.mark.parametrize("size", [0.9, 1.1])
-def test_scale_search_finds_the_size_at_the_true_pose(size):
-    """The size cost (both ways) has its minimum at the person's hand size; a search from
-    the model's own size finds it."""
-    from smd_handcap.calibration import scale_search
-    model = default_hand()
-    intr = Intrinsics.default(320, 240)
-    p = synth.motion_params("tap", 1)[0]
+def _noisy_frame(model, p, intr, size):
+    """A frame of a hand `size` times the model's at pose p, through the sensor model."""
     depth = synth.render_frame(model.scaled(size), p, intr, scale=size)
-    tracker = Tracker(model, intr)
-    obs = tracker._segment(depth, p)[0]
-    problem = tracker._problem(obs)
-    assert scale_search(problem, p, 1.0, span=0.15, steps=7) == pytest.approx(size, abs=0.02)
-    assert problem.scale == 1.0                      # the search leaves the problem as it was
-    # the paper's pure form (no robust weights) has a size cost too
-    plain = Tracker(model, intr, TrackerSettings(robust=None))
-    assert scale_search(plain._problem(obs), p, 1.0, span=0.15, steps=7) == pytest.approx(size, abs=0.03)
+    return SensorModel().apply(depth, np.random.default_rng(0))
+
+
+@pytest.mark.parametrize("size", [0.9, 1.1])
+def test_size_cost_is_least_at_the_true_size(size):
+    """At the true pose the size cost (both ways, hand pixels to the model's tangent planes)
+    is least at the person's hand size, and a vote from the model's own size finds it."""
+    from smd_handcap.calibration import fit_size, size_cost, size_profile
+    model, intr = default_hand(), Intrinsics.default(320, 240)
+    p = synth.motion_params("tap", 1)[0]
+    depth = _noisy_frame(model, p, intr, size)
+    for robust in (0.02, None):                    # the paper's pure form has a size cost too
+        tracker = Tracker(model, intr, TrackerSettings(robust=robust))
+        problem = tracker._problem(tracker._segment(depth, p)[0])
+        cost = [size_cost(problem, p, s) for s in (size - 0.05, size, size + 0.05)]
+        assert cost[1] < min(cost[0], cost[2])
+        s, q = fit_size(problem, p, 1.0)
+        s, _ = size_profile(problem, q, s)
+        assert s == pytest.approx(size, abs=0.015)
+        assert problem.scale == 1.0                # the vote leaves the problem's size as it was
+
+
+@pytest.mark.parametrize("size", [0.9, 1.1])
+def test_a_size_vote_from_a_pose_fitted_at_the_model_size(size):
+    """Back of the hand to the camera, the pose solved with the model's own size: there the
+    size cost alone is least near that size (the pose made up for it), so a search at the
+    tracked pose voted for the size it started from; the vote, fitting pose and size
+    together, finds the person's."""
+    from smd_handcap.calibration import fit_size, size_cost, size_profile
+    model, intr = default_hand(), Intrinsics.default(320, 240)
+    p = synth.motion_params("behind", 90)[3]
+    tracker = Tracker(model, intr, TrackerSettings(calibrate_frames=0))
+    q, _, problem = tracker._solve(_noisy_frame(model, p, intr, size), p, iterations=60, finish=True)
+    grid = 1.0 + np.linspace(-0.15, 0.15, 31)
+    at_q = grid[np.argmin([size_cost(problem, q, s) for s in grid])]
+    assert abs(at_q - 1.0) < 0.045                 # the bias of a search at the tracked pose
+    s, q2 = fit_size(problem, q, 1.0)
+    s, _ = size_profile(problem, q2, s)
+    assert s == pytest.approx(size, abs=0.015)
 
 
 def test_a_track_fitted_back_to_front_is_corrected(tmp_path):
