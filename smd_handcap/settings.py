@@ -82,6 +82,11 @@ class TrackerSettings:
                                       #   finger facing the camera: ~0.45)
     init_iterations: int = 60         # per hypothesis at (re-)initialisation
     init_closed: bool = True          # closed-hand hypotheses beside the open ones
+    init_retries: int = 2             # while the initial fit is doubtful, this many more hypotheses
+                                      #   get the long solve (by their palm-only fit): 12 + 12 takes
+                                      #   x 3 seeds 3.31 / 97.8 -> 2.88 / 98.9 (matched), 3.21 / 97.3
+                                      #   -> 3.10 / 97.6 (mismatched); a 60-frame tap take's first
+                                      #   frame was fitted back to front, 13 frames lost to it
     recover_fingers: bool = True      # after a loss, also try the last palm with digits curled / open
     lost_residual_mm: float = 8.0     # rms residual of visible model points above this: lost
     lost_coverage: float = 0.55       # share of visible model points on hand pixels below this: lost

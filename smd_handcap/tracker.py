@@ -148,9 +148,7 @@ class Tracker:
         judged on the blob's own segmentation, which does not depend on the tracked pose).
         A second opinion that loses waits `doubt_cooldown` doubtful frames before the next."""
         s = self.settings
-        fit = problem.last_fit
-        if (fit.rms * 1000 > s.doubt_residual_mm or fit.explained < s.doubt_explained
-                or fit.coverage < s.doubt_coverage):
+        if self._is_doubtful(problem.last_fit):
             self._doubt += 1
         else:
             self._doubt = 0
@@ -191,6 +189,11 @@ class Tracker:
         self._doubt_needed = s.doubt_cooldown
         self.opt = optimiser                       # the track goes on as if never asked
         return p, iters + more, problem
+
+    def _is_doubtful(self, fit) -> bool:
+        s = self.settings
+        return (fit.rms * 1000 > s.doubt_residual_mm or fit.explained < s.doubt_explained
+                or fit.coverage < s.doubt_coverage)
 
     def _is_lost(self, fit) -> bool:
         s = self.settings
@@ -459,15 +462,24 @@ class Tracker:
         scored.sort(key=lambda t: t[0])
         finalists = [next((sp for sp in scored if init.palm_faces_camera(self.model, sp[1]) == side), None)
                      for side in (True, False)]
-        best = None
-        for _, p0 in [f for f in finalists if f is not None]:
+        finalists = [f for f in finalists if f is not None]
+        # a long solve from open fingers is chaotic: from the same start one ends at 5 mm, the
+        # next (another draw of samples) at 28 mm. While the best fit is still doubtful, the
+        # next hypotheses by palm-only fit get their long solve too
+        extra = [sp for sp in scored if not any(sp is f for f in finalists)][:self.settings.init_retries]
+        best, long_solves = None, 0
+        for _, p0 in finalists + extra:
+            if long_solves >= len(finalists) and not self._is_doubtful(best[3]):
+                break
             self.opt.reset()
             p, iters, problem = self._solve(depth, p0, 2 * self.settings.init_iterations, obs)
-            score = problem.fit_report(p).badness
-            if best is None or score < best[0]:
-                best = (score, p, problem)
+            long_solves += 1
+            fit = problem.fit_report(p)
+            if best is None or fit.badness < best[0]:
+                best = (fit.badness, p, problem, fit)
         self._calibration_paused = False
-        total = len(scored) * (self.settings.init_iterations // 2) + 4 * self.settings.init_iterations
+        total = (len(scored) * (self.settings.init_iterations // 2)
+                 + 2 * long_solves * self.settings.init_iterations)
         return best[1], total, best[2]
 
 

@@ -185,6 +185,22 @@ def test_visibility_matches_the_rendered_mesh_for_curled_fingers():
     assert vis.sum() > 0.15 * len(vis)                               # and the front is seen
 
 
+def test_a_doubtful_initial_fit_gets_more_long_solves():
+    """The tap motion's first frame, its hand turned 35° (sensor noise seed 2): both
+    finalists' long solves end doubtful (the better 61 mm off, fitted back to front); the
+    next hypothesis by palm-only fit gets a long solve too and finds the hand."""
+    model, intr = default_hand(), Intrinsics.default(320, 240)
+    p = synth.motion_params("tap", 60, intr.fps)[0]
+    depth = SensorModel().apply(synth.render_frame(model, p, intr), np.random.default_rng(2))
+    truth = kinematics.keypoints(model, p)
+    error = {}
+    for retries in (0, 2):
+        result = Tracker(model, intr, TrackerSettings(init_retries=retries)).track(depth)
+        error[retries] = np.linalg.norm(result.keypoints - truth, axis=1).mean()
+    assert error[0] > 0.04
+    assert error[2] < 0.02
+
+
 def test_palm_side_of_a_pose():
     model = default_hand()
     p = np.zeros(26)
@@ -270,7 +286,8 @@ def test_second_opinion_turns_a_lagging_palm_back(turn_deg):
     wrong[dofs.PARAM_INDEX["palm_ry"]] += np.deg2rad(turn_deg)
     errors = {}
     for turn in (0.0, 20.0):
-        tracker = Tracker(model, intr, TrackerSettings(calibrate_frames=0, doubt_turn=turn))
+        # (init_retries=0: the blob alone, without its extra long solves, which come near it)
+        tracker = Tracker(model, intr, TrackerSettings(calibrate_frames=0, doubt_turn=turn, init_retries=0))
         obs = tracker._segment(depth, wrong)[0]
         problem = tracker._problem(obs)
         problem.last_fit = problem.fit_report(wrong)
