@@ -477,10 +477,24 @@ class Tracker:
             fit = problem.fit_report(p)
             if best is None or fit.badness < best[0]:
                 best = (fit.badness, p, problem, fit)
-        self._calibration_paused = False
         total = (len(scored) * (self.settings.init_iterations // 2)
                  + 2 * long_solves * self.settings.init_iterations)
-        return best[1], total, best[2]
+        score, p, problem, _ = best
+        # then settled on its own segmentation, cut at its wrist: the blob's keeps the forearm,
+        # which pulls the hand up the arm (a fast take's first frame: the whole hand 17 mm
+        # down the arm, 21 mm off; settled, 4 mm); kept if it fits the blob better
+        q, own = p, None
+        for _ in range(self.settings.init_settle):
+            self.opt.reset()
+            q, iters, settled = self._solve(depth, q, self.settings.init_iterations, near=True)
+            total += iters
+            if settled is None:
+                break
+            own = settled
+        self._calibration_paused = False
+        if own is not None and problem.fit_report(q).badness < score:
+            return q, total, own
+        return p, total, problem
 
 
 def track_take(take, model: HandModel, settings: TrackerSettings | None = None, **kw):

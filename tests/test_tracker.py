@@ -201,6 +201,22 @@ def test_a_doubtful_initial_fit_gets_more_long_solves():
     assert error[2] < 0.02
 
 
+def test_the_initial_fit_is_settled_on_its_own_segmentation():
+    """The fast motion's first frame: on the blob's segmentation, which keeps the forearm,
+    every hypothesis ends with the whole hand ~17 mm down the arm; solves on the pose's own
+    segmentation (cut at its wrist) take it back."""
+    model, intr = default_hand(), Intrinsics.default(320, 240)
+    p = synth.motion_params("fast", 90, intr.fps)[0]
+    depth = SensorModel().apply(synth.render_frame(model, p, intr), np.random.default_rng(0))
+    truth = kinematics.keypoints(model, p)
+    error = {}
+    for settle in (0, 2):
+        result = Tracker(model, intr, TrackerSettings(init_settle=settle)).track(depth)
+        error[settle] = np.linalg.norm(result.keypoints - truth, axis=1).mean()
+    assert error[0] > 0.015
+    assert error[2] < 0.008
+
+
 def test_palm_side_of_a_pose():
     model = default_hand()
     p = np.zeros(26)
@@ -286,8 +302,9 @@ def test_second_opinion_turns_a_lagging_palm_back(turn_deg):
     wrong[dofs.PARAM_INDEX["palm_ry"]] += np.deg2rad(turn_deg)
     errors = {}
     for turn in (0.0, 20.0):
-        # (init_retries=0: the blob alone, without its extra long solves, which come near it)
-        tracker = Tracker(model, intr, TrackerSettings(calibrate_frames=0, doubt_turn=turn, init_retries=0))
+        # (the blob alone, without its extra long solves and settling, which come near it)
+        tracker = Tracker(model, intr, TrackerSettings(calibrate_frames=0, doubt_turn=turn, init_retries=0,
+                                                       init_settle=0))
         obs = tracker._segment(depth, wrong)[0]
         problem = tracker._problem(obs)
         problem.last_fit = problem.fit_report(wrong)
