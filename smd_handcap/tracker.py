@@ -411,7 +411,9 @@ class Tracker:
 
     def _initialise(self, depth):
         """From the start pose if one was given, else from the depth blob: each hypothesis
-        solved for `init_iterations`, the best fit kept."""
+        solved for the palm alone, the best with the palm and the best with the back to the
+        camera solved in full (and, while the fit is doubtful, `init_retries` more), the best
+        fit then settled on its own segmentation (`init_settle`)."""
         if self._start is not None:
             p, self._start = self._start, None
             self._last_good = p          # a given start that fits badly is recovered from, not
