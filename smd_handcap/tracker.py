@@ -471,17 +471,17 @@ class Tracker:
         extra = [sp for sp in scored if not any(sp is f for f in finalists)][:self.settings.init_retries]
         best, long_solves = None, 0
         for _, p0 in finalists + extra:
-            if long_solves >= len(finalists) and not self._is_doubtful(best[3]):
+            if long_solves >= len(finalists) and not self._is_doubtful(best[0]):
                 break
             self.opt.reset()
             p, iters, problem = self._solve(depth, p0, 2 * self.settings.init_iterations, obs)
             long_solves += 1
             fit = problem.fit_report(p)
-            if best is None or fit.badness < best[0]:
-                best = (fit.badness, p, problem, fit)
+            if best is None or fit.badness < best[0].badness:
+                best = (fit, p, problem)
         total = (len(scored) * (self.settings.init_iterations // 2)
                  + 2 * long_solves * self.settings.init_iterations)
-        score, p, problem, _ = best
+        fit, p, problem = best
         # then settled on its own segmentation, cut at its wrist: the blob's keeps the forearm,
         # which pulls the hand up the arm (a fast take's first frame: the whole hand 17 mm
         # down the arm, 21 mm off; settled, 4 mm); kept if it fits the blob better
@@ -494,7 +494,7 @@ class Tracker:
                 break
             own = settled
         self._calibration_paused = False
-        if own is not None and problem.fit_report(q).badness < score:
+        if own is not None and problem.fit_report(q).badness < fit.badness:
             return q, total, own
         return p, total, problem
 

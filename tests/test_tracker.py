@@ -185,36 +185,30 @@ def test_visibility_matches_the_rendered_mesh_for_curled_fingers():
     assert vis.sum() > 0.15 * len(vis)                               # and the front is seen
 
 
+def _first_frame_error(motion: str, frames: int, noise_seed: int, settings: TrackerSettings) -> float:
+    """Mean keypoint error, m, of the first frame of `motion` (a take of `frames` frames)
+    found from depth alone, through the sensor model drawn with `noise_seed`."""
+    model, intr = default_hand(), Intrinsics.default(320, 240)
+    p = synth.motion_params(motion, frames, intr.fps)[0]
+    depth = SensorModel().apply(synth.render_frame(model, p, intr), np.random.default_rng(noise_seed))
+    result = Tracker(model, intr, settings).track(depth)
+    return float(np.linalg.norm(result.keypoints - kinematics.keypoints(model, p), axis=1).mean())
+
+
 def test_a_doubtful_initial_fit_gets_more_long_solves():
     """The tap motion's first frame, its hand turned 35° (sensor noise seed 2): both
     finalists' long solves end doubtful (the better 61 mm off, fitted back to front); the
     next hypothesis by palm-only fit gets a long solve too and finds the hand."""
-    model, intr = default_hand(), Intrinsics.default(320, 240)
-    p = synth.motion_params("tap", 60, intr.fps)[0]
-    depth = SensorModel().apply(synth.render_frame(model, p, intr), np.random.default_rng(2))
-    truth = kinematics.keypoints(model, p)
-    error = {}
-    for retries in (0, 2):
-        result = Tracker(model, intr, TrackerSettings(init_retries=retries)).track(depth)
-        error[retries] = np.linalg.norm(result.keypoints - truth, axis=1).mean()
-    assert error[0] > 0.04
-    assert error[2] < 0.02
+    assert _first_frame_error("tap", 60, 2, TrackerSettings(init_retries=0)) > 0.04
+    assert _first_frame_error("tap", 60, 2, TrackerSettings(init_retries=2)) < 0.02
 
 
 def test_the_initial_fit_is_settled_on_its_own_segmentation():
     """The fast motion's first frame: on the blob's segmentation, which keeps the forearm,
     every hypothesis ends with the whole hand ~17 mm down the arm; solves on the pose's own
     segmentation (cut at its wrist) take it back."""
-    model, intr = default_hand(), Intrinsics.default(320, 240)
-    p = synth.motion_params("fast", 90, intr.fps)[0]
-    depth = SensorModel().apply(synth.render_frame(model, p, intr), np.random.default_rng(0))
-    truth = kinematics.keypoints(model, p)
-    error = {}
-    for settle in (0, 2):
-        result = Tracker(model, intr, TrackerSettings(init_settle=settle)).track(depth)
-        error[settle] = np.linalg.norm(result.keypoints - truth, axis=1).mean()
-    assert error[0] > 0.015
-    assert error[2] < 0.008
+    assert _first_frame_error("fast", 90, 0, TrackerSettings(init_settle=0)) > 0.015
+    assert _first_frame_error("fast", 90, 0, TrackerSettings(init_settle=2)) < 0.008
 
 
 def test_palm_side_of_a_pose():
