@@ -22,7 +22,7 @@ Options beyond the paper (the paper's pure form: `robust=None, data_points=0, ed
   (the long fingers move together), weakly while the finger is seen and `hidden_gain`
   times more while the visibility pass finds it hidden, so an occluded finger follows its
   neighbours instead of staying wherever it was lost; `synergy` m²/rad²: the distal joint
-  of each digit follows its proximal one (PIP ~ 1.2 MCP, thumb IP ~ MCP), with the same gain;
+  of each digit follows its proximal one (PIP ~ 1.2 MCP, thumb IP ~ 1.5 MCP), with the same gain;
 - `occlusion` m: a finger point lying more than this behind the observed surface is taken
   as hidden there (by something the model's own visibility missed) and not pulled;
 - `crossing` m²/rad²: a one-sided cost on adjacent fingers abducted past each other
@@ -62,14 +62,24 @@ PIP_PER_MCP = 1.2      # a curling finger's PIP leads its MCP (power grasps: MCP
                        #   all 5.0 -> 4.9 (the synthetic motions use 0.9-1.2)
 
 
+THUMB_IP_PER_MCP = 1.5  # a closing thumb's IP leads its MCP too (the IP's range is ~80°, the
+                       #   MCP's ~50°; the synthetic grasp closes it at 2.5). At 1.0 the prior held a fist's thumb 13-25° too straight:
+                       #   solved from the true pose it drifted there (IP 28°, MCP 11°). With the
+                       #   visibility pass at SMD's iterate (resample): 12 + 12 takes x 6 seeds
+                       #   2.72 / 98.9 -> 2.67 / 99.3 (matched, mean mm / % frames < 20 mm),
+                       #   3.17 / 97.1 -> 3.07 / 97.2 (mismatched); that fix alone, 3 seeds:
+                       #   2.69 / 98.9 -> 2.85 / 97.3, 3.02 / 97.3 -> 3.02 / 98.6
+
+
 def _synergy_rows():
-    """(5,26) rows r = θ_distal − k θ_proximal per digit (thumb IP − MCP, then PIP −
-    PIP_PER_MCP · MCP of each long finger): the two flex together in grasps, and without
-    this a digit seen end-on trades one joint for the other (a thumb with MCP 0°, IP 90°)."""
+    """(5,26) rows r = θ_distal − k θ_proximal per digit (thumb IP − THUMB_IP_PER_MCP · MCP,
+    then PIP − PIP_PER_MCP · MCP of each long finger): the two flex together in grasps, and
+    without this a digit seen end-on trades one joint for the other (a thumb with MCP 0°,
+    IP 90°)."""
     rows = np.zeros((len(dofs.DIGITS), dofs.N_PARAMS))
     for i, d in enumerate(dofs.DIGITS):
         rows[i, dofs.distal_flex(d)] = 1.0
-        rows[i, dofs.PARAM_INDEX[f"{d}_mcp_flex"]] = -(1.0 if d == "thumb" else PIP_PER_MCP)
+        rows[i, dofs.PARAM_INDEX[f"{d}_mcp_flex"]] = -(THUMB_IP_PER_MCP if d == "thumb" else PIP_PER_MCP)
     return rows
 
 
@@ -190,9 +200,14 @@ class DepthProblem:
         self._fit_data = None                                    # fit_report's sample of them
 
     # -- Problem interface -----------------------------------------------------------------
-    def resample(self, iteration: int) -> None:
-        if iteration % self.visibility_every == 0 and self.last_p is not None:
-            self.update_visibility(self.last_p)
+    def resample(self, iteration: int, p: np.ndarray | None = None) -> None:
+        # the visibility pass at the iterate, not at the last pose evaluated: after SMD's
+        # divergence guard took a step back, a pass at the rejected pose paired the data with
+        # a hand that was not there, the guard fired at every iteration to the pass after
+        # (step sizes quartered each time, 4^-6 carried into the next frames)
+        p = self.last_p if p is None else p
+        if iteration % self.visibility_every == 0 and p is not None:
+            self.update_visibility(p)
         self.idx = self.sampler.draw()
 
     def constrain(self, p: np.ndarray) -> np.ndarray:

@@ -86,11 +86,14 @@ class TrackerSettings:
                                       #   get the long solve (by their palm-only fit): 12 + 12 takes
                                       #   x 3 seeds 3.31 / 97.8 -> 2.88 / 98.9 (matched), 3.21 / 97.3
                                       #   -> 3.10 / 97.6 (mismatched); a 60-frame tap take's first
-                                      #   frame was fitted back to front, 13 frames lost to it
+                                      #   frame was fitted back to front, 13 frames lost to it.
+                                      #   Again with SMD's visibility fix, 3 seeds: 0 retries 2.87 /
+                                      #   99.2, 3.16 / 96.7; 2 retries 2.69 / 99.3, 3.02 / 97.2
     init_settle: int = 2              # then solves on the pose's own segmentation (0 = off): 12 + 12
                                       #   takes x 3 seeds 2.88 / 98.9 -> 2.69 / 98.9 (matched), 3.10 /
                                       #   97.6 -> 3.02 / 97.3 (mismatched); 1 solve: 2.69 / 98.1,
-                                      #   3.25 / 97.0
+                                      #   3.25 / 97.0; with SMD's visibility fix 3 solves 2.82 /
+                                      #   98.0, 3.07 / 97.8 (2: 2.69 / 99.3, 3.02 / 97.2)
     recover_fingers: bool = True      # after a loss, also try the last palm with digits curled / open
     lost_residual_mm: float = 8.0     # rms residual of visible model points above this: lost
     lost_coverage: float = 0.55       # share of visible model points on hand pixels below this: lost

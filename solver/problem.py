@@ -30,10 +30,11 @@ class Problem(Protocol):
         """Map into the feasible region (eq. 20)."""
         ...
 
-    def resample(self, iteration: int) -> None:
+    def resample(self, iteration: int, p: np.ndarray | None = None) -> None:
         """Called by stochastic optimisers at the start of every iteration (new random sample
-        set; the problem itself decides e.g. to refresh visibility every 5 iterations).
-        Deterministic problems do nothing."""
+        set; the problem itself decides e.g. to refresh visibility every 5 iterations), `p`
+        the iterate about to be evaluated if the optimiser has one (after a step taken back
+        it is not the last point evaluated). Deterministic problems do nothing."""
         ...
 
 
@@ -94,7 +95,7 @@ class LeastSquaresProblem:
         # np.clip broadcasts over a batch (M, n) as well as a single (n,) vector.
         return np.clip(np.asarray(p, dtype=float), self.lower, self.upper)
 
-    def resample(self, iteration: int) -> None:
+    def resample(self, iteration: int, p: np.ndarray | None = None) -> None:
         if self.on_resample is not None:
             self.on_resample(iteration)
 

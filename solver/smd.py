@@ -59,6 +59,9 @@ class SMD:
                    with step sizes quartered and v forgotten. On a stochastic objective E
                    jitters with the sample set by a factor of 2-3, never 10; a step-size
                    runaway that hits the step cap in a limit cycle shows as E up 100-fold.
+                   If E is still that high back at the best iterate, the objective moved
+                   under it (a problem's visibility pass), and that E is the new reference:
+                   taken back again and again, the steps shrank 4^-6 in a frame, for good.
       keep_v:      also carry v over between calls. Default False: a new call is a new
                    frame, v describes how the *previous* frame's p depended on a.
 
@@ -158,8 +161,9 @@ class SMD:
 
         a_ref = None                    # the a_0 that mu, a_lo, a_hi and cap were derived from
         best = (math.inf, p)            # (lowest E, its p): the blow-up guard's fallback
+        retreated = False               # the last iteration went back to best
         while it < max_iter:
-            problem.resample(it)
+            problem.resample(it, p)
             # (1) + (6): g_i and H v_i from one Jacobian at p_i.
             E, g, Hv = problem.evaluate(p, v if use_hv else None)
             n_evals += 1
@@ -180,15 +184,19 @@ class SMD:
                 continue
             failures = 0
             if self.blowup:
-                if E < best[0]:
+                if E < best[0] or (retreated and E > self.blowup * best[0]):
+                    # (at the best iterate again and still that high: the objective moved
+                    # under it, new samples or pairs, not p; its E is the new reference)
                     best = (E, p)
                 elif E > self.blowup * best[0] and self.a is not None and not self.warming_up:
                     # diverging: back to the best iterate with shorter steps
                     p, v = best[1], np.zeros(n)
                     self._shorten_steps(0.25)
                     history.append(float(E))
+                    retreated = True
                     it += 1
                     continue
+                retreated = False
             history.append(float(E))
             if callback is not None and callback(it, p.copy(), float(E)):
                 message = "stopped by callback"

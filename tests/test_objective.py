@@ -225,3 +225,18 @@ def test_lagged_jacobian_keeps_skinning_and_palm_exact(frame):
     assert np.allclose(rows_q[:21], kinematics.jacobian_rows(lagged.model, q)[:21])
     e3, g3, _ = lagged.evaluate(q)                      # the third: full again
     assert np.allclose(g3, g, rtol=1e-9, atol=1e-12)
+
+
+def test_visibility_pass_is_at_the_iterate_it_is_given(frame):
+    # after a step the optimiser took back, the last pose evaluated is not the iterate:
+    # the visibility pass (and the data pairs) must describe the iterate
+    prob, p = make_problem(frame, data_points=20)
+    away = p.copy()
+    away[dofs.PARAM_INDEX["palm_rx"]] += 1.5          # the hand turned well away
+    prob.update_visibility(p)
+    at_p = prob.sampler.visible.copy()
+    prob.evaluate(away)
+    prob.resample(0, p)
+    assert np.array_equal(prob.sampler.visible, at_p)
+    prob.resample(0)                                  # none given: the last pose evaluated
+    assert not np.array_equal(prob.sampler.visible, at_p)

@@ -106,8 +106,8 @@ class Recording:
     def constrain(self, p):
         return self.inner.constrain(p)
 
-    def resample(self, iteration):
-        self.inner.resample(iteration)
+    def resample(self, iteration, p=None):
+        self.inner.resample(iteration, p)
 
 
 # ---- tests of the adapter and of the helper objectives themselves ---------------------------

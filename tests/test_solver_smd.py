@@ -230,9 +230,11 @@ class _OneBadSample:
 
     def __init__(self, bad: int = 12):
         self.bad, self.iteration = bad, 0
+        self.resampled_at = {}          # iteration -> the iterate resample was given
 
-    def resample(self, iteration):
+    def resample(self, iteration, p=None):
         self.iteration = iteration
+        self.resampled_at[iteration] = None if p is None else p.copy()
 
     def evaluate(self, p, v=None):
         g = p.copy() if self.iteration != self.bad else -1e3 * np.ones(6)
@@ -258,3 +260,40 @@ def test_blowup_guard_returns_to_the_best_iterate(blowup):
     assert jumped == (blowup == 0.0)
     if blowup:
         assert seen[-1] < before            # and it goes on descending from there
+
+
+def test_after_a_step_taken_back_the_next_resample_is_at_the_best_iterate():
+    # a problem refreshes its visibility and data pairs in resample: at the rejected point
+    # they would describe a pose that is not the iterate any more
+    problem = _OneBadSample(bad=12)
+    opt = SMD(max_step=1.0, param_scale=1.0, blowup=10.0)
+    opt.minimize(problem, np.full(6, 0.5), max_iter=20)
+    rejected, after = problem.resampled_at[13], problem.resampled_at[14]
+    assert np.linalg.norm(rejected) > 1.0                  # the bad step's landing point
+    assert np.linalg.norm(after) < 0.5 * np.linalg.norm(rejected)
+    assert np.linalg.norm(after) <= np.linalg.norm(problem.resampled_at[12]) + 1e-12
+
+
+class _LevelShift(_OneBadSample):
+    """½|p|² plus a constant that rises 1000-fold from iteration `shift` on: the objective
+    moving under the iterate (a new visibility pass), not the iterate diverging."""
+
+    def __init__(self, shift: int = 10):
+        super().__init__(bad=-1)
+        self.shift = shift
+
+    def evaluate(self, p, v=None):
+        E, g, hv = super().evaluate(p, v)
+        return E + (1.0 if self.iteration >= self.shift else 1e-3), g, hv
+
+
+def test_blowup_guard_takes_a_level_shift_as_the_new_reference():
+    seen = []
+    opt = SMD(max_step=1.0, param_scale=1.0, blowup=10.0)
+    p = opt.minimize(_LevelShift(), np.full(6, 0.5), max_iter=30,
+                     callback=lambda i, p, E: seen.append(E) and None).p
+    # one step taken back at the shift, then the new level is the reference: every other
+    # iteration reaches the callback and the descent goes on (before, every later iteration
+    # was taken back, its step sizes quartered each time)
+    assert len(seen) == 29
+    assert np.linalg.norm(p) < 0.05

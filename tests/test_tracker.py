@@ -196,19 +196,19 @@ def _first_frame_error(motion: str, frames: int, noise_seed: int, settings: Trac
 
 
 def test_a_doubtful_initial_fit_gets_more_long_solves():
-    """The tap motion's first frame, its hand turned 35° (sensor noise seed 2): both
-    finalists' long solves end doubtful (the better 61 mm off, fitted back to front); the
-    next hypothesis by palm-only fit gets a long solve too and finds the hand."""
-    assert _first_frame_error("tap", 60, 2, TrackerSettings(init_retries=0)) > 0.04
-    assert _first_frame_error("tap", 60, 2, TrackerSettings(init_retries=2)) < 0.02
+    """The grasp motion's first frame (sensor noise seed 1, tracker seed 2): both finalists'
+    long solves end doubtful (the better 59 mm off); the next hypothesis by palm-only fit
+    gets a long solve too and finds the hand."""
+    assert _first_frame_error("grasp", 60, 1, TrackerSettings(init_retries=0, seed=2)) > 0.04
+    assert _first_frame_error("grasp", 60, 1, TrackerSettings(init_retries=2, seed=2)) < 0.02
 
 
 def test_the_initial_fit_is_settled_on_its_own_segmentation():
     """The fast motion's first frame: on the blob's segmentation, which keeps the forearm,
     every hypothesis ends with the whole hand ~17 mm down the arm; solves on the pose's own
-    segmentation (cut at its wrist) take it back."""
-    assert _first_frame_error("fast", 90, 0, TrackerSettings(init_settle=0)) > 0.015
-    assert _first_frame_error("fast", 90, 0, TrackerSettings(init_settle=2)) < 0.008
+    segmentation (cut at its wrist) take it back (tracker seed 1: 17 -> 5 mm)."""
+    assert _first_frame_error("fast", 90, 0, TrackerSettings(init_settle=0, seed=1)) > 0.015
+    assert _first_frame_error("fast", 90, 0, TrackerSettings(init_settle=2, seed=1)) < 0.008
 
 
 def test_palm_side_of_a_pose():
@@ -283,9 +283,9 @@ def test_a_track_fitted_back_to_front_is_corrected(tmp_path):
     assert max(errors[3][4:]) < 0.006                 # with: right from the second opinion on
 
 
-@pytest.mark.parametrize("turn_deg", [25, -25])
+@pytest.mark.parametrize("turn_deg", [25, 35])
 def test_second_opinion_turns_a_lagging_palm_back(turn_deg):
-    """A closed fist whose tracked palm lags 25° behind its turn (seen in the grasp motion:
+    """A closed fist whose tracked palm lags 25-35° behind its turn (seen in the grasp motion:
     the fingers take up the misfit, the blob's open-hand hypotheses cannot fit a fist): the
     second opinion's solves from the tracked pose with its palm turned find it again."""
     model, intr = default_hand(), Intrinsics.default(320, 240)
@@ -306,19 +306,18 @@ def test_second_opinion_turns_a_lagging_palm_back(turn_deg):
         q, _, _ = tracker._second_opinion(depth, wrong, 0, problem)
         errors[turn] = np.linalg.norm(kinematics.keypoints(model, q) - truth, axis=1).mean()
     assert np.linalg.norm(kinematics.keypoints(model, wrong) - truth, axis=1).mean() > 0.015
-    if turn_deg < 0:              # (+25°: a solve from the fingers curled finds it as well)
-        assert errors[0.0] > 0.01                       # blob and finger hypotheses: still off
+    assert errors[0.0] > 0.01                           # blob and finger hypotheses: still off
     assert errors[20.0] < 0.005                         # turned back
 
 
 def test_a_given_start_that_fails_its_first_frame_is_recovered_from():
     """The start pose is the user's: if the first frame does not fit it (here the hand is
-    8 cm aside in that frame) the next frame is solved from it again, not from the blob (a
+    12 cm aside in that frame) the next frame is solved from it again, not from the blob (a
     fist, which the blob's hypotheses fit 2-6 cm off)."""
     model, intr = default_hand(), Intrinsics.default(320, 240)
     p = synth.motion_params("grasp", 60)[45]
     moved = p.copy()
-    moved[0] += 0.08
+    moved[0] += 0.12
     rng = np.random.default_rng(0)
     tracker = Tracker(model, intr, TrackerSettings(calibrate_frames=0))
     tracker.start(init_params=p)
@@ -392,3 +391,20 @@ def test_tracking_frames_are_finished_by_the_polish_steps(grasp_take):
     p2 = np.stack([r.params for r in runs[2]])
     assert np.abs(p2[1:] - p0[1:]).max() > 1e-4
     assert mean_error_mm(runs[2], gt) < 8.0
+
+
+def test_a_fists_thumb_stays_curled_when_started_there():
+    # the synergy prior once had the thumb's IP follow its MCP one to one: solved from the
+    # true fist (MCP 11°, IP 29°) the IP opened 11-15° (and a tracked fist's thumb stayed
+    # 25° too straight, 21 mm off at the tip)
+    model, intr = default_hand(), Intrinsics.default(320, 240)
+    poses = synth.motion_params("grasp", 60)
+    ip = dofs.PARAM_INDEX["thumb_ip_flex"]
+    p = poses[np.argmax(poses[:, ip])]
+    errors = []
+    for seed in range(3):
+        depth = SensorModel().apply(synth.render_frame(model, p, intr), np.random.default_rng(seed))
+        tracker = Tracker(model, intr, TrackerSettings(seed=seed, calibrate_frames=0, calibrate_digits=0))
+        tracker.start(init_params=p)
+        errors.append(np.rad2deg(tracker.track(depth).params[ip] - p[ip]))
+    assert abs(np.mean(errors)) < 10.0
