@@ -178,6 +178,7 @@ class DepthProblem:
         self.rng = np.random.default_rng(seed)
         self.idx = None
         self.last_p = None
+        self._visible_at = None                         # the pose of the last visibility pass
         self._last_rows = None                          # jacobian_rows at last_p
         # the joint parameters' Jacobian blocks are recomputed on every `jacobian_every`-th
         # evaluation only, in between those of the last full one (a step moves a joint
@@ -206,8 +207,9 @@ class DepthProblem:
         # a hand that was not there, the guard fired at every iteration to the pass after
         # (step sizes quartered each time, 4^-6 carried into the next frames)
         p = self.last_p if p is None else p
-        if iteration % self.visibility_every == 0 and p is not None:
-            self.update_visibility(p)
+        if (iteration % self.visibility_every == 0 and p is not None
+                and not (self._visible_at is not None and np.array_equal(p, self._visible_at))):
+            self.update_visibility(p)                 # (unless made there already: ~1 ms)
         self.idx = self.sampler.draw()
 
     def constrain(self, p: np.ndarray) -> np.ndarray:
@@ -392,6 +394,7 @@ class DepthProblem:
         pts, nrm, occ = posed if posed is not None else posed_pool(self.model, p, self.pool,
                                                                    self.scale, skinning)
         vis = visible_points(pts, nrm, occ, self.obs.intr)
+        self._visible_at = np.array(p, float)
         self.sampler.set_visibility(vis)
         if self.data_points:
             self._pair_data(pts, vis)

@@ -240,3 +240,15 @@ def test_visibility_pass_is_at_the_iterate_it_is_given(frame):
     assert np.array_equal(prob.sampler.visible, at_p)
     prob.resample(0)                                  # none given: the last pose evaluated
     assert not np.array_equal(prob.sampler.visible, at_p)
+
+
+def test_no_second_visibility_pass_at_the_same_pose(frame):
+    # the tracker makes the first pass itself (from the segmentation's posed pool); the
+    # solver's first resample at that pose must not pay for another (~1 ms a frame)
+    prob, p = make_problem(frame, data_points=20)
+    prob.update_visibility(p)
+    pairs = prob.corr_idx
+    prob.resample(0, p.copy())
+    assert prob.corr_idx is pairs                     # no new data pairs drawn
+    prob.resample(0, p + 0.01)
+    assert prob.corr_idx is not pairs
