@@ -11,10 +11,15 @@ import numpy as np
 @dataclass
 class TrackerSettings:
     optimiser: str = "smd"            # 'smd' | 'gd' | 'bfgs' | 'powell' | 'apf'
-    iterations: int = 34              # at most, per frame (12 takes x 2 seeds: 40 -> 38 the same
+    iterations: int = 32              # at most, per frame (12 takes x 2 seeds: 40 -> 38 the same
                                       #   accuracy, 5.1 vs 4.8 mm, and 2 ms per frame less; 38 -> 34
                                       #   to pay for polish_steps, see there: the benchmark's median
-                                      #   was 32.1-33.6 ms a frame at 36)
+                                      #   was 32.1-33.6 ms a frame at 36). 34 -> 32 when SMD's step
+                                      #   sizes no longer collapsed (solver/smd.py: most frames had
+                                      #   stopped at 10 iterations, now nearly all run to the cap;
+                                      #   the benchmark's median 31.8-33.6 ms at 34): 12 + 12 takes
+                                      #   x 6 seeds 2.84 / 98.6 -> 2.88 / 98.2 (matched, mean mm /
+                                      #   % frames < 20 mm), 3.05 / 98.0 -> 3.11 / 97.2, ~1 ms less
     tol: float = 0.5                  # converged when the pose drifts < tol·PARAM_SCALE over
     drift_window: int = 5             #   this many iterations (net drift, not the noisy steps)
     min_iterations: int = 10          #   and at least this many were done

@@ -196,19 +196,20 @@ def _first_frame_error(motion: str, frames: int, noise_seed: int, settings: Trac
 
 
 def test_a_doubtful_initial_fit_gets_more_long_solves():
-    """The grasp motion's first frame (sensor noise seed 1, tracker seed 2): both finalists'
-    long solves end doubtful (the better 59 mm off); the next hypothesis by palm-only fit
-    gets a long solve too and finds the hand."""
-    assert _first_frame_error("grasp", 60, 1, TrackerSettings(init_retries=0, seed=2)) > 0.04
-    assert _first_frame_error("grasp", 60, 1, TrackerSettings(init_retries=2, seed=2)) < 0.02
+    """The fast motion's first frame (sensor noise seed 4, tracker seed 2): both finalists'
+    long solves end doubtful (the better 70 mm off); the next hypothesis by palm-only fit
+    gets a long solve too and finds the hand. (Which frame shows this moves with any change
+    to the random draws: a long solve from open fingers is chaotic, which is the point.)"""
+    assert _first_frame_error("fast", 60, 4, TrackerSettings(init_retries=0, seed=2)) > 0.04
+    assert _first_frame_error("fast", 60, 4, TrackerSettings(init_retries=2, seed=2)) < 0.02
 
 
 def test_the_initial_fit_is_settled_on_its_own_segmentation():
     """The fast motion's first frame: on the blob's segmentation, which keeps the forearm,
     every hypothesis ends with the whole hand ~17 mm down the arm; solves on the pose's own
-    segmentation (cut at its wrist) take it back (tracker seed 1: 17 -> 5 mm)."""
-    assert _first_frame_error("fast", 90, 0, TrackerSettings(init_settle=0, seed=1)) > 0.015
-    assert _first_frame_error("fast", 90, 0, TrackerSettings(init_settle=2, seed=1)) < 0.008
+    segmentation (cut at its wrist) take it back (noise seed 1, tracker seed 1: 20 -> 4 mm)."""
+    assert _first_frame_error("fast", 90, 1, TrackerSettings(init_settle=0, seed=1)) > 0.015
+    assert _first_frame_error("fast", 90, 1, TrackerSettings(init_settle=2, seed=1)) < 0.008
 
 
 def test_palm_side_of_a_pose():
@@ -283,14 +284,15 @@ def test_a_track_fitted_back_to_front_is_corrected(tmp_path):
     assert max(errors[3][4:]) < 0.006                 # with: right from the second opinion on
 
 
-@pytest.mark.parametrize("turn_deg", [25, 35])
-def test_second_opinion_turns_a_lagging_palm_back(turn_deg):
-    """A closed fist whose tracked palm lags 25-35° behind its turn (seen in the grasp motion:
-    the fingers take up the misfit, the blob's open-hand hypotheses cannot fit a fist): the
-    second opinion's solves from the tracked pose with its palm turned find it again."""
+@pytest.mark.parametrize("frame, noise, turn_deg", [(40, 0, 35), (45, 1, 25)])
+def test_second_opinion_turns_a_lagging_palm_back(frame, noise, turn_deg):
+    """A closing fist whose tracked palm lags 25-35° behind its turn (seen in the grasp
+    motion: the fingers take up the misfit): the second opinion's solves from the tracked
+    pose with its palm turned find it again. (Most such lags the blob's hypotheses or the
+    fingers curled find as well; these two they do not.)"""
     model, intr = default_hand(), Intrinsics.default(320, 240)
-    p = synth.motion_params("grasp", 60)[45]                          # the fist, closed
-    depth = SensorModel().apply(synth.render_frame(model, p, intr), np.random.default_rng(0))
+    p = synth.motion_params("grasp", 60)[frame]
+    depth = SensorModel().apply(synth.render_frame(model, p, intr), np.random.default_rng(noise))
     truth = kinematics.keypoints(model, p)
     wrong = p.copy()
     wrong[dofs.PARAM_INDEX["palm_ry"]] += np.deg2rad(turn_deg)
