@@ -63,12 +63,13 @@ PIP_PER_MCP = 1.2      # a curling finger's PIP leads its MCP (power grasps: MCP
 
 
 THUMB_IP_PER_MCP = 1.5  # a closing thumb's IP leads its MCP too (the IP's range is ~80°, the
-                       #   MCP's ~50°; the synthetic grasp closes it at 2.5). At 1.0 the prior held a fist's thumb 13-25° too straight:
-                       #   solved from the true pose it drifted there (IP 28°, MCP 11°). With the
-                       #   visibility pass at SMD's iterate (resample): 12 + 12 takes x 6 seeds
-                       #   2.72 / 98.9 -> 2.67 / 99.3 (matched, mean mm / % frames < 20 mm),
-                       #   3.17 / 97.1 -> 3.07 / 97.2 (mismatched); that fix alone, 3 seeds:
-                       #   2.69 / 98.9 -> 2.85 / 97.3, 3.02 / 97.3 -> 3.02 / 98.6
+                       #   MCP's ~50°; the synthetic grasp closes it at 2.5). At 1.0 the prior
+                       #   held a fist's thumb 13-25° too straight: solved from the true pose it
+                       #   drifted there (IP 28°, MCP 11°). With the visibility pass at SMD's
+                       #   iterate (resample): 12 + 12 takes x 6 seeds 2.72 / 98.9 -> 2.67 /
+                       #   99.3 (matched, mean mm / % frames < 20 mm), 3.17 / 97.1 -> 3.07 /
+                       #   97.2 (mismatched); that fix alone, 3 seeds: 2.69 / 98.9 -> 2.85 /
+                       #   97.3, 3.02 / 97.3 -> 3.02 / 98.6
 
 
 def _synergy_rows():
@@ -178,7 +179,7 @@ class DepthProblem:
         self.rng = np.random.default_rng(seed)
         self.idx = None
         self.last_p = None
-        self._visible_at = None                         # the pose of the last visibility pass
+        self._visible_at = None                         # (pose, scale, pairs) of the last visibility pass
         self._last_rows = None                          # jacobian_rows at last_p
         # the joint parameters' Jacobian blocks are recomputed on every `jacobian_every`-th
         # evaluation only, in between those of the last full one (a step moves a joint
@@ -207,8 +208,7 @@ class DepthProblem:
         # a hand that was not there, the guard fired at every iteration to the pass after
         # (step sizes quartered each time, 4^-6 carried into the next frames)
         p = self.last_p if p is None else p
-        if (iteration % self.visibility_every == 0 and p is not None
-                and not (self._visible_at is not None and np.array_equal(p, self._visible_at))):
+        if iteration % self.visibility_every == 0 and p is not None and not self._visible_at_pose(p):
             self.update_visibility(p)                 # (unless made there already: ~1 ms)
         self.idx = self.sampler.draw()
 
@@ -394,7 +394,7 @@ class DepthProblem:
         pts, nrm, occ = posed if posed is not None else posed_pool(self.model, p, self.pool,
                                                                    self.scale, skinning)
         vis = visible_points(pts, nrm, occ, self.obs.intr)
-        self._visible_at = np.array(p, float)
+        self._visible_at = (np.array(p, float), self.scale, self.data_points)
         self.sampler.set_visibility(vis)
         if self.data_points:
             self._pair_data(pts, vis)
@@ -405,6 +405,14 @@ class DepthProblem:
             hidden = seen < 0.15
             self._set_prior_weight(self._row_weights(hidden))
         return vis
+
+    def _visible_at_pose(self, p: np.ndarray) -> bool:
+        """The last visibility pass was made at p with the problem's own scale and pair count
+        (calibration and polish.py make theirs at another size or with more pairs)."""
+        if self._visible_at is None:
+            return False
+        pose, scale, pairs = self._visible_at
+        return scale == self.scale and pairs == self.data_points and np.array_equal(p, pose)
 
     def _pair_data(self, pts: np.ndarray, vis: np.ndarray) -> None:
         """Draw hand pixels and pair each with its nearest visible model point (ICP-style

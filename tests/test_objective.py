@@ -252,3 +252,18 @@ def test_no_second_visibility_pass_at_the_same_pose(frame):
     assert prob.corr_idx is pairs                     # no new data pairs drawn
     prob.resample(0, p + 0.01)
     assert prob.corr_idx is not pairs
+
+
+def test_a_pass_with_more_pairs_or_another_size_is_not_the_problems_own(frame):
+    # calibration and polish.py make their passes at p with 100-300 pairs or another hand
+    # size: a solve that starts at p must still get its own 20 pairs at its own size
+    from smd_handcap.calibration import dense_visibility
+    prob, p = make_problem(frame, data_points=20)
+    dense_visibility(prob, p, pairs=100)
+    assert len(prob.corr_idx) == 100
+    prob.resample(0, p.copy())
+    assert len(prob.corr_idx) == 20
+    pairs = prob.corr_idx
+    prob.scale = 1.05
+    prob.resample(0, p.copy())
+    assert prob.corr_idx is not pairs
