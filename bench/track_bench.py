@@ -132,8 +132,10 @@ def digit_lengths(frames: int, motions, votes: int = 0):
 
 def both_ways(frames: int, resolutions, motions):
     """Every take solved both ways (`track --both-ways`: forward, back from the forward
-    pass's last pose with its calibrated hand, the two averaged): ms are both passes'."""
-    print("\nBoth ways (forward, then backward from its last pose, averaged; ms: both passes)")
+    pass's last pose with its calibrated hand, the two averaged; each pass half the
+    iterations): ms are both passes'."""
+    print("\nBoth ways (forward, then backward from its last pose, averaged; each pass half the "
+          "iterations; ms: both passes)")
     print(HEADER)
     for name, path in bench_takes(frames, resolutions, motions):
         print(row(name, run(path, both_ways=True)), flush=True)

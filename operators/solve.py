@@ -158,6 +158,9 @@ class SolveJob:
         self.frames = list(range(lo, hi + 1))
         self.offset = pg.frame_start
         settings = settings or preferences.tracker_settings(context)
+        if both_ways:        # each pass half the iterations (core two_pass.py)
+            from ..smd_handcap.two_pass import per_pass_settings
+            settings = per_pass_settings(settings)
         self.tracker = Tracker(self.model, self.take.intrinsics, settings)
         self.log = log
         self.done: list[int] = []

@@ -233,7 +233,7 @@ def cmd_track(args) -> int:
 
     take = Take.open(args.take)
     from .tracker import Tracker, TrackerSettings, run_tracker   # after the take: bad takes fail fast
-    from .two_pass import run_both_ways
+    from .two_pass import per_pass_settings, run_both_ways
     model, model_name = _load_model(args)
     init_frame, init_kp = 0, None
     if args.init_keypoints:
@@ -262,8 +262,10 @@ def cmd_track(args) -> int:
     meta["both_ways"] = bool(args.both_ways)
     lost = 0
     t0 = time.perf_counter()
-    tracker = Tracker(model, take.intrinsics, settings)
+    # both ways, each pass gets half the iterations (two_pass.py: better than one full pass)
+    tracker = Tracker(model, take.intrinsics, per_pass_settings(settings) if args.both_ways else settings)
     if args.both_ways:      # both passes first (progress over 2n frames), then the mean is written
+        meta["iterations_per_pass"] = tracker.settings.iterations
         progress = Progress(2 * len(take), label="frame (both ways)", enabled=not args.quiet)
         results = run_both_ways(tracker, take, progress=lambda i, n, r: progress.update(i + 1))
         progress = Progress(len(take), enabled=False)

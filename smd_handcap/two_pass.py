@@ -7,8 +7,17 @@ the pose while the data pulls weakly. Run backward through time it is late the o
 so the mean of the two passes is nearer the truth than either; where one pass fits
 clearly worse, the other is kept (12 tuning takes x 3 tracker seeds: forward 3.41 mm,
 both ways 2.61 mm, frames with the worst keypoint under 20 mm 97.2 -> 98.8 %; 12
-mismatched hands x 3 seeds 4.06 -> 3.04 mm, 95.8 -> 99.0 %). It costs a second pass and is
-not causal: for takes already recorded, not for live tracking.
+mismatched hands x 3 seeds 4.06 -> 3.04 mm, 95.8 -> 99.0 %). It is not causal: for takes
+already recorded, not for live tracking.
+
+Each pass gets half the frame's iteration budget (`per_pass_settings`): two passes of 16
+iterations fit better than one of 32, and cost 1.25x, not 2x (what a frame costs besides
+its iterations, segmentation, visibility, the polish steps, is paid twice). The benchmark's
+takes at 320x240, 90 frames, 3 tracker seeds, forward at 32 against both ways at 16 + 16:
+the 12 mismatched hands 3.09 / 96.7 -> 2.49 / 99.9 (mean mm / % frames under 20 mm; the
+worst take 73.3 -> 97.8 %), the 4 matched 2.45 / 99.6 -> 2.22 / 100; median 30 -> 38 ms a
+frame (at 32 + 32 it was ~60 ms). 14 + 14 was 34-36 ms, but the fast takes' forward pass kept losing the hand (more
+than half their frames re-initialised on one seed); 12 + 12 lost it more often still.
 
 The backward pass uses the forward pass's calibrated hand (`Tracker.calibrated_model`)
 with calibration off, so both passes' parameters describe the same hand and average
@@ -44,15 +53,24 @@ class _Reversed:
             yield replace(frame, index=j)
 
 
+def per_pass_settings(settings: TrackerSettings | None = None) -> TrackerSettings:
+    """The settings of each pass of a take solved both ways: `settings` (default: the
+    tracker's) with its iterations per frame split between the two passes (rounded up)."""
+    settings = settings or TrackerSettings()
+    return replace(settings, iterations=max(1, (settings.iterations + 1) // 2))
+
+
 def track_take_both_ways(take, model, settings: TrackerSettings | None = None, **kw) -> list[FrameResult]:
-    """Both passes over a `Take` and their per-frame mean (see `run_both_ways`)."""
-    return run_both_ways(Tracker(model, take.intrinsics, settings), take, **kw)
+    """Both passes over a `Take` and their per-frame mean (see `run_both_ways`), each pass
+    with half of `settings`' iterations per frame (`per_pass_settings`)."""
+    return run_both_ways(Tracker(model, take.intrinsics, per_pass_settings(settings)), take, **kw)
 
 
 def run_both_ways(forward: Tracker, take, *, progress=None, should_stop=None) -> list[FrameResult]:
-    """`forward` (made for the take's intrinsics) through the `Take`, a second tracker back
-    from its last pose, and the per-frame mean (list of FrameResult in take order; `seconds`
-    and `iterations` are the two passes' sums; `forward` holds the calibration afterwards).
+    """`forward` (made for the take's intrinsics; with `per_pass_settings` for the usual
+    budget) through the `Take`, a second tracker back from its last pose with the same
+    settings, and the per-frame mean (list of FrameResult in take order; `seconds` and
+    `iterations` are the two passes' sums; `forward` holds the calibration afterwards).
     `progress(i, 2n, result)` counts both passes' frames; `should_stop()` ends early: a stop
     in the backward pass keeps the forward results of the frames it did not reach."""
     n = len(take)

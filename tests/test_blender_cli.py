@@ -92,6 +92,9 @@ def test_solve_both_ways_keeps_the_mean_of_two_passes(scene, ext, synth_take):
     assert both["params"].shape == (FRAMES, 26)
     assert np.abs(both["params"][:, 6:] - ahead[:, 6:]).max() > 1e-6
     assert "both ways" in job.summary() and len(forward.done) == FRAMES
+    # each pass half the frame's iterations, the caller's settings as they were
+    assert job.tracker.settings.iterations == job._back.settings.iterations == 5
+    assert settings.iterations == 10 and forward.tracker.settings.iterations == 10
     stopped = solve.SolveJob(bpy.context, 'AUTO', settings=settings, both_ways=True)
     for _ in range(FRAMES + 2):
         stopped.step()

@@ -243,7 +243,11 @@ def test_track_both_ways(take, tmp_path, capsys):
     assert re.search(rf"tracked {FRAMES} frames", cap.out), cap.out
     with np.load(out) as z:
         assert z["keypoints"].shape == (FRAMES, 21, 3)
-        assert json.loads(str(z["meta"]))["both_ways"] is True
+        meta = json.loads(str(z["meta"]))
+        assert meta["both_ways"] is True
+        assert meta["settings"]["iterations"] == 5 and meta["iterations_per_pass"] == 3
+        solved = z["iterations"][1:-1]            # not the passes' first frames (their starts)
+        assert solved.max() <= 2 * 3, solved      # each pass half the frame's iterations
     with np.load(take / "gt.npz") as z:
         init = _init_file(tmp_path / "init.json", 0, z["keypoints"][0])
     assert main(["track", str(take), "--out", str(out), "--both-ways", "--init-keypoints", str(init)]) == 1
