@@ -28,7 +28,14 @@ Options beyond the paper (the paper's pure form: `robust=None, data_points=0, ed
 - `crossing` m²/rad²: a one-sided cost on adjacent fingers abducted past each other
   (beyond `CROSSING_SLACK`), which a real hand cannot do;
 - `collision`: ½ w Σ pen² for the thumb's phalanges inside the palm or the fingers (collision.py),
-  linearised at each visibility pass.
+  linearised at each visibility pass;
+- `hold` m²/rad² with `hold_pose`: while a visibility pass finds less than `THUMB_HOLD_SEEN`
+  of the thumb in sight, ½ w Σ (θ − θ_seen)² over its 4 parameters, θ_seen the pose the
+  tracker last saw it in. Hidden behind the back of a hand, nothing else holds the thumb:
+  the data cannot, the synergy row lets MCP and IP curl together, and the collision cost
+  only keeps it out of the palm. It curled into the palm's shadow within 3 frames (IP 90°,
+  MCP 64°) and stayed there for the rest of a matched back-of-hand take (20 % of frames
+  under 20 mm; held, 100 %).
 """
 from __future__ import annotations
 
@@ -99,6 +106,9 @@ def _crossing_rows():
 
 
 _CROSSING_ROWS = _crossing_rows()
+_THUMB = dofs.digit_params("thumb")
+THUMB_HOLD_SEEN = 0.2     # the thumb is out of sight below this share of its points visible
+                          #   (a straight thumb seen from the back of the hand: ~0.27)
 CROSSING_SLACK = np.deg2rad(3.0)      # rad: fingers may overlap this much before it costs
 _XY_ONLY = np.array([[1.0], [1.0], [0.0]])      # H_E of a background point: x and y only
 def residuals(obs: Observation, x: np.ndarray, edge_px: float = 0.0, occlusion=None):
@@ -163,7 +173,8 @@ class DepthProblem:
                  visibility_every: int = 5, edge_px: float = 1.5, data_points: int = 0,
                  data_weight: float = 1.0, seed: int = 0, prior: float = 0.0,
                  hidden_gain: float = 30.0, synergy: float = 0.0, occlusion: float = 0.0,
-                 crossing: float = 0.0, collision: float = 0.0, jacobian_every: int = 1):
+                 crossing: float = 0.0, collision: float = 0.0, jacobian_every: int = 1,
+                 hold: float = 0.0, hold_pose: np.ndarray | None = None):
         self.model, self.pool, self.sampler, self.obs = model, pool, sampler, obs
         self.scale = scale
         self.n_params = dofs.N_PARAMS
@@ -197,6 +208,11 @@ class DepthProblem:
         self._capsules = capsules_of(model) if collision else None
         self._collision = None                         # (p0, pen0, d pen/dp) of the last pass
         self._set_prior_weight(self._row_weights(np.zeros(len(dofs.DIGITS), bool)))
+        # the thumb held at the pose it was last seen in while it is out of sight (`hold`
+        # m²/rad² on each of its parameters, from the visibility passes; None: no pose)
+        self.hold, self.hold_pose = hold, hold_pose
+        self.hold_weight = np.zeros(self.n_params)              # (26,) this pass's weights
+        self.thumb_seen = 1.0                                   # share of the thumb's points seen
         self._set_pairs(np.zeros(0, dtype=np.int64), np.zeros((0, 3)))   # none until visibility
         self._data_pixels = np.flatnonzero(obs.valid_flat)      # hand pixels, flat indices
         self._fit_data = None                                    # fit_report's sample of them
@@ -273,6 +289,12 @@ class DepthProblem:
                     hv += self.crossing * (((_CROSSING_ROWS @ v) * (d > 0)) @ _CROSSING_ROWS)
         if self._collision is not None:
             value += self._collision_terms(p, v, g, hv)
+        if self._holding:
+            d = self.hold_weight * (p - self.hold_pose)
+            value += 0.5 * float(d @ (p - self.hold_pose))
+            g += d
+            if hv is not None:
+                hv += self.hold_weight * v
         if self.active is not None:        # frozen parameters: no gradient, no curvature
             g = np.where(self.active, g, 0.0)
             if hv is not None:
@@ -304,6 +326,9 @@ class DepthProblem:
             p0, pen0, grad = self._collision
             pen = np.maximum(pen0 + (pose - p0) @ grad, 0.0)                # (M,k)
             out = out + 0.5 * self.collision * np.sum(pen * pen, -1)
+        if self._holding:
+            d = pose - self.hold_pose
+            out = out + 0.5 * np.sum(self.hold_weight * d * d, -1)
         return out
 
     # -- helpers ---------------------------------------------------------------------------
@@ -404,7 +429,14 @@ class DepthProblem:
             seen = self.pool.digit_share @ vis                  # (5,) share of each digit seen
             hidden = seen < 0.15
             self._set_prior_weight(self._row_weights(hidden))
+        self.thumb_seen = float(self.pool.digit_share[0] @ vis)
+        if self.hold_pose is not None:
+            self.hold_weight[_THUMB] = self.hold if self.thumb_seen < THUMB_HOLD_SEEN else 0.0
         return vis
+
+    @property
+    def _holding(self) -> bool:
+        return self.hold_pose is not None and self.hold_weight.any()
 
     def _visible_at_pose(self, p: np.ndarray) -> bool:
         """The last visibility pass was made at p with the problem's own scale and pair count
@@ -470,6 +502,9 @@ class DepthProblem:
             pen = pen0 + (p - p0) @ grad
             hit = pen > 0
             value += 0.5 * self.collision * float(pen[hit] @ pen[hit])
+        if self._holding:
+            held = self.hold_weight * (p - self.hold_pose)
+            value += 0.5 * float(held @ (p - self.hold_pose))
         if not with_matrix:
             return value, None, None
         g = jac.reshape(len(jac), -1) @ (r * wgt).reshape(-1)
@@ -490,6 +525,9 @@ class DepthProblem:
             grad = self._collision[2][:, hit]
             g += self.collision * (grad @ pen[hit])
             h += self.collision * (grad @ grad.T)
+        if self._holding:
+            g += held
+            h += np.diag(self.hold_weight)
         if self.active is not None:        # frozen parameters: no gradient, no coupling
             g = np.where(self.active, g, 0.0)
             h = h * np.outer(self.active, self.active)
@@ -516,7 +554,7 @@ class DepthProblem:
         diag = n_iter * per_point
         if self.prior or self.synergy:
             diag = diag + np.sum(self.prior_weight[:, None] * _PRIOR_ROWS ** 2, 0)
-        return diag + self.crossing * np.sum(_CROSSING_ROWS ** 2, 0)
+        return diag + self.crossing * np.sum(_CROSSING_ROWS ** 2, 0) + self.hold_weight
 
     def fit_report(self, p: np.ndarray) -> "FitReport":
         """How well the pose explains the frame, both ways (model -> data, data -> model)."""

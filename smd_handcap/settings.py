@@ -67,6 +67,14 @@ class TrackerSettings:
                                       #   12 takes x 2 seeds: behind 7-10 -> 5-7 mm, frames < 20 mm
                                       #   33-57 -> 60-79 %, all frames < 20 mm 75-81 -> 83-85 % (palm
                                       #   only; the fingers added with the valid fists: no change)
+    thumb_hold: float = 1e-2          # a thumb out of sight is held at the pose it was last seen in,
+                                      #   m²/rad² per parameter (0 = off; objective.py). With a new
+                                      #   size keeping the hand centred (tracker.recentred), 12 + 12
+                                      #   takes x 6 seeds, mean mm / % frames < 20 mm (runs < 95 %
+                                      #   of 72): matched 2.87 / 98.2 (7) -> 2.87 / 98.8 (4), mismatched
+                                      #   3.11 / 97.2 (14) -> 2.95 / 98.0 (7); 3e-3: 2.93 / 98.0 (5),
+                                      #   2.96 / 98.1 (6); recentring alone 2.97 / 97.3 (6), 3.00 /
+                                      #   97.0 (9): back-of-hand thumbs still curled out of sight
     wrist_margin: float = 0.0075      # hand pixels kept behind the predicted wrist plane, m
     prediction: float = 0.5           # damping of the constant-velocity prediction, digits
     prediction_palm: float = 0.8      #   and palm (a rigid hand keeps its speed: 0.5 -> 0.8 on

@@ -20,7 +20,7 @@ from ._solver import solver
 from .calibration import DIGIT_LIMITS, SCALE_LIMITS, fit_size, keypoint_scale, refine_digits, size_profile
 from .camera import Intrinsics
 from .hand_model import HandModel
-from .objective import DepthProblem
+from .objective import THUMB_HOLD_SEEN, DepthProblem
 from .observation import make_observation
 from .polish import polish
 from .sampling import Sampler, make_pool, posed_pool
@@ -64,6 +64,7 @@ class Tracker:
         self._start = None
         self._calibration_paused = False
         self._last_good = None      # (26,) the pose before the track was lost
+        self._thumb_pose = None     # (26,) the last tracked pose with the thumb in sight
         self._doubt = 0             # doubtful frames in a row (see _second_opinion)
         self._doubt_needed = self.settings.doubt_frames
 
@@ -104,6 +105,7 @@ class Tracker:
         """Track one frame (`depth (H,W)` m, 0 = no data; None for an unreadable frame)."""
         t0 = time.perf_counter()
         self.frame += 1
+        self._moved = np.zeros(3)         # the wrist moved by a size change (_calibrate)
         if depth is not None and self.stride > 1:
             # a copy, not a strided view: every per-frame map is then made from contiguous
             # rows (640x480 takes ~1 ms a frame faster, the same numbers)
@@ -112,6 +114,8 @@ class Tracker:
             return self._lost(t0, error or "no depth in frame")
         if self.params is None:
             p, iters, problem = self._initialise(depth)
+            if problem is not None and self.calibrating:
+                p = self._calibrate(problem, p)       # the first size vote: the search's own pose
             if problem is not None and self.settings.reset_steps_after_init:
                 # tracking goes on from a pose near the optimum: step sizes from the
                 # curvature there, not whatever the search from far away adapted to
@@ -129,8 +133,13 @@ class Tracker:
             if self.params is not None:
                 self._last_good = self.params               # a re-initialisation hypothesis
             self.previous = self.params = None          # next frame re-initialises
+            self._thumb_pose = None
         else:
-            self.previous = self.params if self.params is not None else p
+            if problem.thumb_seen >= THUMB_HOLD_SEEN:
+                self._thumb_pose = np.array(p, float)
+            # (the last pose moved with the resized hand: no velocity from a size change)
+            self.previous = self.params + np.pad(self._moved, (0, dofs.N_PARAMS - 3)) \
+                if self.params is not None else p
             self.params = p
         why = (f"track lost: residual {rms * 1000:.1f} mm, {fit.coverage:.0%} of the model on the "
                f"hand, {fit.explained:.0%} of the hand explained") if lost else None
@@ -274,7 +283,8 @@ class Tracker:
                             edge_px=s.edge_px, data_points=s.data_points, seed=s.seed + self.frame,
                             prior=s.prior, synergy=s.synergy, occlusion=s.occlusion,
                             crossing=s.crossing, collision=s.collision,
-                            jacobian_every=s.jacobian_every)
+                            jacobian_every=s.jacobian_every, hold=s.thumb_hold,
+                            hold_pose=self._thumb_pose)
 
     def _convergence(self):
         """Stop rule for a stochastic objective: each step jitters with the sample set, so
@@ -295,7 +305,7 @@ class Tracker:
         callback.history = history
         return callback
 
-    def _calibrate(self, problem, p) -> None:
+    def _calibrate(self, problem, p) -> np.ndarray:
         """Hand size: pose and size fitted together from the tracked pose (`fit_size`), then
         the sizes around that one compared with the pose fitted anew at each (`size_profile`);
         deterministic, on every visible model point and hand-pixel pairs (the stochastic
@@ -303,14 +313,15 @@ class Tracker:
         frame votes; the scale is the median of the votes. Then, with the size fixed and if
         asked for (`calibrate_digits`), each digit's length (`_digit_vote`): voted on
         alongside the size, at poses fitted with a hand of the wrong size, a 0.9x hand's
-        fingers came out 5 % long (and right at its true poses)."""
+        fingers came out 5 % long (and right at its true poses). Returns p, its wrist moved
+        if the size changed (`recentred`)."""
         fit = problem.fit_report(p)
         if not (fit.rms < 0.006 and fit.explained > 0.8):
-            return
+            return p
         if not self._sizing:
             if fit.rms < 0.005 and fit.coverage > 0.8 and fit.explained > 0.85:
                 self._digit_vote(problem, p)
-            return
+            return p
         s_new, p_new = fit_size(problem, p, self.scale)
         s_new, p_new = size_profile(problem, p_new, s_new)
         problem.scale = s_new
@@ -318,9 +329,13 @@ class Tracker:
         problem.scale = self.scale
         if good.rms < 0.005 and good.coverage > 0.8 and good.explained > 0.85:
             self._scale_estimates.append(float(np.clip(s_new, *SCALE_LIMITS)))
-            self.scale = float(np.median(self._scale_estimates))
+            old, self.scale = self.scale, float(np.median(self._scale_estimates))
             problem.scale = self.scale
+            q = recentred(self.model, p, old, self.scale)
+            self._moved += q[:3] - p[:3]
+            p = q
         problem.update_visibility(p)       # its visibility and data pairs at the tracked pose again
+        return p
 
     def _digit_vote(self, problem, p) -> None:
         """Each digit's length refined with the pose at p (`refine_digits`), kept for the
@@ -406,7 +421,7 @@ class Tracker:
         if finish and self.settings.polish_steps:
             p = polish(problem, p, self.settings.polish_steps)
         if self.calibrating and active is None:
-            self._calibrate(problem, p)
+            p = self._calibrate(problem, p)
         return p, res.n_iter, problem
 
     def _initialise(self, depth):
@@ -497,6 +512,20 @@ class Tracker:
         if own is not None and problem.fit_report(q).badness < fit.badness:
             return q, total, own
         return p, total, problem
+
+
+def recentred(model: HandModel, p: np.ndarray, old_scale: float, new_scale: float) -> np.ndarray:
+    """params (26,) p with the wrist moved so that the hand, resized from `old_scale` to
+    `new_scale` (about the wrist, as everywhere), keeps its keypoints' centroid in place.
+    The data fixes the middle of the hand, not its wrist: a 0.9x hand's first frame, fitted
+    at 1.0, had its fingers on the data and its wrist 22 mm down the arm; shrunk about that
+    wrist, the whole hand then sat 18 mm low for 6 frames (back-of-hand take, 0.9x: 4 of 6
+    tracker seeds under 95 % of frames < 20 mm, none with this)."""
+    if new_scale == old_scale:
+        return p
+    out = np.array(p, float)
+    out[:3] += (old_scale - new_scale) * (kinematics.keypoints(model, p) - p[:3]).mean(0)
+    return out
 
 
 def track_take(take, model: HandModel, settings: TrackerSettings | None = None, **kw):

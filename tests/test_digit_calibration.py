@@ -111,8 +111,9 @@ def test_tracker_votes_digit_lengths_once_the_size_is_known(model, tmp_path):
     # every vote frame refined every digit; the tapping index (flexed) was not kept
     assert np.median([e["index"] for e in tracker._digit_estimates]) > 1.03
     # the short little finger (0.92) votes short, shorter than every other digit (0.955 from
-    # SMD's poses, 0.965 from the polished ones, which fit the model's length a little better)
-    assert tracker.digit_scale["little"] < 0.975
+    # SMD's poses, 0.965 from the polished ones, which fit the model's length a little better,
+    # 0.978 with the first size vote made on the first frame: its votes come a frame earlier)
+    assert tracker.digit_scale["little"] < 0.98
     assert tracker.digit_scale["little"] < min(v for d, v in tracker.digit_scale.items() if d != "little")
     for d, votes in tracker._digit_votes.items():
         expected = np.median(votes) if len(votes) >= 3 else 1.0

@@ -267,3 +267,42 @@ def test_a_pass_with_more_pairs_or_another_size_is_not_the_problems_own(frame):
     prob.scale = 1.05
     prob.resample(0, p.copy())
     assert prob.corr_idx is not pairs
+
+
+def test_a_thumb_out_of_sight_is_held_where_it_was_last_seen(frame, monkeypatch):
+    """While under THUMB_HOLD_SEEN of the thumb's points are visible, each thumb parameter
+    costs ½ w (θ − θ_seen)² (value, gradient, H v, the Gauss-Newton system and its
+    diagonal, the batch values); in sight, or with no pose to hold, nothing."""
+    from smd_handcap import objective
+    thumb = dofs.digit_params("thumb")
+    w = 3e-3
+    held, p = make_problem(frame, data_points=0, hold=w, hold_pose=frame[2].copy())
+    plain, _ = make_problem(frame, data_points=0)
+    nowhere, _ = make_problem(frame, data_points=0, hold=w)          # no pose: off
+    q = p.copy()
+    q[thumb] += np.deg2rad([5.0, -3.0, 20.0, 30.0])
+    monkeypatch.setattr(objective, "THUMB_HOLD_SEEN", 1.01)          # the thumb counts as hidden
+    for pr in (held, plain, nowhere):
+        pr.update_visibility(q)
+        pr.resample(1)
+        pr.rng = np.random.default_rng(0)
+    assert 0.0 < held.thumb_seen < 1.01
+    np.testing.assert_array_equal(np.flatnonzero(held.hold_weight), thumb)
+    d = q - p
+    v = np.eye(26)[thumb[3]]
+    e, g, hv = held.evaluate(q, v)
+    e0, g0, hv0 = plain.evaluate(q, v)
+    assert e - e0 == pytest.approx(0.5 * w * float(d[thumb] @ d[thumb]), rel=1e-9)
+    np.testing.assert_allclose(g - g0, np.where(np.isin(np.arange(26), thumb), w * d, 0.0), atol=1e-15)
+    assert hv - hv0 == pytest.approx(w * v)
+    assert held.values(q[None])[0] - plain.values(q[None])[0] == pytest.approx(e - e0, rel=1e-9)
+    idx = np.flatnonzero(held.sampler.visible)
+    (a, ga, ha), (b, gb, hb) = held.gauss_newton_system(q, idx), plain.gauss_newton_system(q, idx)
+    assert a - b == pytest.approx(e - e0, rel=1e-9)
+    np.testing.assert_allclose(ha - hb, w * np.diag(np.isin(np.arange(26), thumb)), atol=1e-12)
+    np.testing.assert_allclose(held.gn_diagonal(q) - plain.gn_diagonal(q),
+                               w * np.isin(np.arange(26), thumb), atol=1e-12)
+    assert nowhere.evaluate(q)[0] == pytest.approx(plain.evaluate(q)[0], rel=1e-12)
+    monkeypatch.setattr(objective, "THUMB_HOLD_SEEN", 0.0)           # in sight: not held
+    held.update_visibility(q)
+    assert not held.hold_weight.any()

@@ -8,7 +8,7 @@ from smd_handcap.default_hand import default_hand
 from smd_handcap.sampling import Sampler, make_pool, posed_pool, visible_points
 from smd_handcap.sensor import SensorModel
 from smd_handcap.take import Take
-from smd_handcap.tracker import Tracker, TrackerSettings, track_take
+from smd_handcap.tracker import Tracker, TrackerSettings, recentred, track_take
 
 
 @pytest.fixture(scope="module")
@@ -74,6 +74,50 @@ def test_hand_size_calibration_moves_towards_the_person(tmp_path):
     res = list(track_take(take, default_hand(), TrackerSettings(calibrate_frames=10),
                           init_params=gt["params"][0]))
     assert res[-1].scale > 1.05
+
+
+def test_a_size_change_keeps_the_hand_centred():
+    model = default_hand()
+    p = np.zeros(dofs.N_PARAMS)
+    p[:3] = (0.02, -0.01, 0.5)
+    p[dofs.PARAM_INDEX["index_pip_flex"]] = 0.8
+    rel = kinematics.keypoints(model, p) - p[:3]
+    q = recentred(model, p, 1.0, 0.9)
+    np.testing.assert_allclose((q[:3] + 0.9 * rel).mean(0), (p[:3] + rel).mean(0), atol=1e-12)
+    assert np.linalg.norm(q[:3] - p[:3]) > 0.005 and np.array_equal(q[3:], p[3:])
+    assert recentred(model, p, 0.9, 0.9) is p
+
+
+def test_the_first_frames_of_a_smaller_hand_stay_on_it(tmp_path):
+    """The frames around the first size votes: a 0.9x hand seen from the back, fitted at
+    1.0 on frame 0 (fingers on the data, the wrist down the arm), then shrunk about its
+    wrist, sat 18-20 mm off as a whole for 6 frames."""
+    path = tmp_path / "small"
+    synth.synth_take(path, "behind", frames=6, width=320, height=240, hand_scale=0.9, seed=0)
+    take, gt = Take.open(path), np.load(path / "gt.npz")
+    res = list(track_take(take, default_hand(str(gt["side"])), TrackerSettings(seed=1)))
+    kp = np.stack([r.keypoints for r in res])
+    off = np.linalg.norm((kp - gt["keypoints"]).mean(1), axis=-1) * 1000      # (F,) mm
+    assert res[-1].scale < 0.95
+    assert off.max() < 12.0, off.round(1)
+
+
+def test_the_thumb_is_held_at_the_last_pose_it_was_seen_in():
+    """Fingers curling behind the back of the hand, the thumb going out of sight: the
+    tracker hands each frame's problem the last tracked pose with the thumb in sight (the
+    objective holds a hidden thumb there)."""
+    model, intr = default_hand(), Intrinsics.default(320, 240)
+    poses = synth.motion_params("behind", 90, intr.fps)[10:31]
+    tracker = Tracker(model, intr, TrackerSettings(calibrate_frames=0))
+    tracker.start(init_params=poses[0])
+    results = [tracker.track(synth.render_frame(model, p, intr)) for p in poses]
+    assert not any(r.lost for r in results)
+    held = tracker._thumb_pose
+    kept = [i for i, r in enumerate(results) if np.array_equal(r.params, held)]
+    assert kept and 0 < kept[-1] < len(results) - 1      # seen for a while, then out of sight
+    obs = tracker._segment(synth.render_frame(model, poses[-1], intr), results[-1].params)[0]
+    problem = tracker._problem(obs)
+    assert problem.hold_pose is held and problem.hold == TrackerSettings().thumb_hold > 0
 
 
 def test_every_optimiser_runs_the_same_loop(grasp_take):
