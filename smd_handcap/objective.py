@@ -106,10 +106,10 @@ def _crossing_rows():
 
 
 _CROSSING_ROWS = _crossing_rows()
+CROSSING_SLACK = np.deg2rad(3.0)      # rad: fingers may overlap this much before it costs
 _THUMB = dofs.digit_params("thumb")
 THUMB_HOLD_SEEN = 0.2     # the thumb is out of sight below this share of its points visible
                           #   (a straight thumb seen from the back of the hand: ~0.27)
-CROSSING_SLACK = np.deg2rad(3.0)      # rad: fingers may overlap this much before it costs
 _XY_ONLY = np.array([[1.0], [1.0], [0.0]])      # H_E of a background point: x and y only
 def residuals(obs: Observation, x: np.ndarray, edge_px: float = 0.0, occlusion=None):
     """Residuals r (...,N,3) m, a flag (...,N) 'matched depth' and the observed unit normals
@@ -290,9 +290,9 @@ class DepthProblem:
         if self._collision is not None:
             value += self._collision_terms(p, v, g, hv)
         if self._holding:
-            d = self.hold_weight * (p - self.hold_pose)
-            value += 0.5 * float(d @ (p - self.hold_pose))
-            g += d
+            held, held_g = self._hold_cost(p)
+            value += held
+            g += held_g
             if hv is not None:
                 hv += self.hold_weight * v
         if self.active is not None:        # frozen parameters: no gradient, no curvature
@@ -438,6 +438,12 @@ class DepthProblem:
     def _holding(self) -> bool:
         return self.hold_pose is not None and self.hold_weight.any()
 
+    def _hold_cost(self, p: np.ndarray):
+        """(value, gradient (26,)) of the hold term ½ Σ w (θ − θ_seen)² at p."""
+        d = p - self.hold_pose
+        g = self.hold_weight * d
+        return 0.5 * float(g @ d), g
+
     def _visible_at_pose(self, p: np.ndarray) -> bool:
         """The last visibility pass was made at p with the problem's own scale and pair count
         (calibration and polish.py make theirs at another size or with more pairs)."""
@@ -503,8 +509,8 @@ class DepthProblem:
             hit = pen > 0
             value += 0.5 * self.collision * float(pen[hit] @ pen[hit])
         if self._holding:
-            held = self.hold_weight * (p - self.hold_pose)
-            value += 0.5 * float(held @ (p - self.hold_pose))
+            held, held_g = self._hold_cost(p)
+            value += held
         if not with_matrix:
             return value, None, None
         g = jac.reshape(len(jac), -1) @ (r * wgt).reshape(-1)
@@ -526,7 +532,7 @@ class DepthProblem:
             g += self.collision * (grad @ pen[hit])
             h += self.collision * (grad @ grad.T)
         if self._holding:
-            g += held
+            g += held_g
             h += np.diag(self.hold_weight)
         if self.active is not None:        # frozen parameters: no gradient, no coupling
             g = np.where(self.active, g, 0.0)
