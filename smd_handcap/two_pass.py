@@ -16,8 +16,9 @@ its iterations, segmentation, visibility, the polish steps, is paid twice). The 
 takes at 320x240, 90 frames, 3 tracker seeds, forward at 32 against both ways at 16 + 16:
 the 12 mismatched hands 3.09 / 96.7 -> 2.49 / 99.9 (mean mm / % frames under 20 mm; the
 worst take 73.3 -> 97.8 %), the 4 matched 2.45 / 99.6 -> 2.22 / 100; median 30 -> 38 ms a
-frame (at 32 + 32 it was ~60 ms). 14 + 14 was 34-36 ms, but the fast takes' forward pass kept losing the hand (more
-than half their frames re-initialised on one seed); 12 + 12 lost it more often still.
+frame (at 32 + 32 it was ~60 ms). 14 + 14 was 34-36 ms, but the fast takes' forward pass
+kept losing the hand (more than half their frames re-initialised on one seed); 12 + 12
+lost it more often still.
 
 The backward pass uses the forward pass's calibrated hand (`Tracker.calibrated_model`)
 with calibration off, so both passes' parameters describe the same hand and average
