@@ -106,11 +106,12 @@ def _crossing_rows():
 
 
 _CROSSING_ROWS = _crossing_rows()
+_CROSSING_LEFT, _CROSSING_RIGHT = np.argmax(_CROSSING_ROWS, 1), np.argmin(_CROSSING_ROWS, 1)   # its +1, −1 columns
 CROSSING_SLACK = np.deg2rad(3.0)      # rad: fingers may overlap this much before it costs
 _THUMB = dofs.digit_params("thumb")
+_FINGER_ROWS = 3 * (1 + 6)   # jacobian_rows: the joint parameters' blocks start here (after skinning, palm)
 THUMB_HOLD_SEEN = 0.2     # the thumb is out of sight below this share of its points visible
                           #   (a straight thumb seen from the back of the hand: ~0.27)
-_XY_ONLY = np.array([[1.0], [1.0], [0.0]])      # H_E of a background point: x and y only
 def residuals(obs: Observation, x: np.ndarray, edge_px: float = 0.0, occlusion=None):
     """Residuals r (...,N,3) m, a flag (...,N) 'matched depth' and the observed unit normals
     (...,N,3) for points `x (...,N,3)` m in camera space (see `residuals_t`)."""
@@ -197,6 +198,7 @@ class DepthProblem:
         # axis by a degree or so; the skinning and the palm's rows are always exact)
         self.jacobian_every = max(1, int(jacobian_every))
         self._full_rows = None
+        self._rows_ahead = None                         # (pose, its jacobian_rows) from a visibility pass
         self._n_evaluations = 0
         self.last_fit = None                           # FitReport of the solved pose, if known
         self.active = None                             # (n,) bool: parameters being solved
@@ -213,6 +215,7 @@ class DepthProblem:
         self.hold, self.hold_pose = hold, hold_pose
         self.hold_weight = np.zeros(self.n_params)              # (26,) this pass's weights
         self.thumb_seen = 1.0                                   # share of the thumb's points seen
+        self._hold_on = False                                   # the hold term is on (update_visibility)
         self._set_pairs(np.zeros(0, dtype=np.int64), np.zeros((0, 3)))   # none until visibility
         self._data_pixels = np.flatnonzero(obs.valid_flat)      # hand pixels, flat indices
         self._fit_data = None                                    # fit_report's sample of them
@@ -225,7 +228,7 @@ class DepthProblem:
         # (step sizes quartered each time, 4^-6 carried into the next frames)
         p = self.last_p if p is None else p
         if iteration % self.visibility_every == 0 and p is not None and not self._visible_at_pose(p):
-            self.update_visibility(p)                 # (unless made there already: ~1 ms)
+            self.update_visibility(p, ahead=True)     # (unless made there already: ~1 ms)
         self.idx = self.sampler.draw()
 
     def constrain(self, p: np.ndarray) -> np.ndarray:
@@ -241,10 +244,16 @@ class DepthProblem:
         packed = self._packed_buffer(n_model)        # rows: this iteration's points, then pairs
         self.pool.packed.take(self.idx, axis=0, out=packed[:n_model])
         self._n_evaluations += 1
+        ahead, self._rows_ahead = self._rows_ahead, None
+        ahead = ahead[1] if ahead is not None and ahead[0] is p else None    # made by the pass at p
         if (self._n_evaluations - 1) % self.jacobian_every and self._full_rows is not None:
-            rows = kinematics.jacobian_rows(self.model, p, self._full_rows)   # lagged fingers
+            if ahead is None:
+                rows = kinematics.jacobian_rows(self.model, p, self._full_rows)   # lagged fingers
+            else:                       # the same rows: this pose's, the fingers' blocks lagged
+                rows = ahead
+                rows[_FINGER_ROWS:] = self._full_rows[_FINGER_ROWS:]
         else:
-            rows = self._full_rows = kinematics.jacobian_rows(self.model, p)
+            rows = self._full_rows = ahead if ahead is not None else kinematics.jacobian_rows(self.model, p)
         self._last_rows = rows                          # the visibility pass reuses its skinning
         x, jac = kinematics.apply_rows(rows, packed.T)              # (3,N), (26,3,N)
         s = self.scale
@@ -266,11 +275,11 @@ class DepthProblem:
         g = jflat @ wr.reshape(-1)
         hv = None
         if v is not None:
-            jv = (v @ jflat).reshape(3, -1)                         # (3,N+M)
-            jm = jv[:, :n_model]
-            hjv = np.empty_like(jv)                                 # H_E J v per point
-            hjv[:, :n_model] = np.where(matched, n * np.add.reduce(n * jm, 0), jm * _XY_ONLY)
-            hjv[:, n_model:] = jv[:, n_model:]                      # data term: H_E = I
+            hjv = (v @ jflat).reshape(3, -1)                        # (3,N+M) J v, then H_E J v
+            jm = hjv[:, :n_model]                                   #   in place (pairs: H_E = I)
+            along = n * np.add.reduce(n * jm, 0)
+            jm[2] *= 0.0                                            # background: H_E = diag(1, 1, 0)
+            np.copyto(jm, along, where=matched)                     # depth matched: n nᵀ
             hjv *= wgt
             hv = jflat @ hjv.reshape(-1)
         if self.prior or self.synergy:
@@ -280,8 +289,8 @@ class DepthProblem:
             if hv is not None:
                 hv += self._prior_q @ v
         if self.crossing:
-            d = _CROSSING_ROWS @ p - CROSSING_SLACK
-            if np.any(d > 0):
+            d = p[_CROSSING_LEFT] - p[_CROSSING_RIGHT] - CROSSING_SLACK     # = _CROSSING_ROWS @ p − slack
+            if (d > 0).any():
                 d = np.maximum(d, 0.0)
                 value += 0.5 * self.crossing * float(d @ d)
                 g += self.crossing * (d @ _CROSSING_ROWS)
@@ -408,11 +417,15 @@ class DepthProblem:
         return self.robust / np.maximum(np.sqrt(np.add.reduce(r * r, axis)), self.robust)
 
     def update_visibility(self, p: np.ndarray, skinning: np.ndarray | None = None,
-                          posed=None) -> np.ndarray:
+                          posed=None, ahead: bool = False) -> np.ndarray:
         """Visibility pass at `p` (`skinning (B,3,4)` and `posed_pool`'s (points, normals,
         occluders) there if known): sets the sampler's visible points, the data pairs and
-        the hidden fingers' prior weights."""
+        the hidden fingers' prior weights. `ahead`: the next evaluation is at p (SMD's
+        iterate), so the pass makes p's Jacobian rows, which that evaluation then reuses."""
         rows = self._last_rows if p is self.last_p else None       # this pose's, if evaluated
+        if rows is None and skinning is None and ahead:
+            rows = kinematics.jacobian_rows(self.model, p)
+            self._rows_ahead = (p, rows)
         if skinning is None:
             skinning = (kinematics.skinning_from_rows(rows) if rows is not None
                         else kinematics.skinning_matrices(self.model, p))
@@ -432,11 +445,12 @@ class DepthProblem:
         self.thumb_seen = float(self.pool.digit_share[0] @ vis)
         if self.hold_pose is not None:
             self.hold_weight[_THUMB] = self.hold if self.thumb_seen < THUMB_HOLD_SEEN else 0.0
+        self._hold_on = self.hold_pose is not None and bool(self.hold_weight.any())   # (per iteration: cached)
         return vis
 
     @property
     def _holding(self) -> bool:
-        return self.hold_pose is not None and self.hold_weight.any()
+        return self._hold_on
 
     def _hold_cost(self, p: np.ndarray):
         """(value, gradient (26,)) of the hold term ½ Σ w (θ − θ_seen)² at p."""
