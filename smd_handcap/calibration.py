@@ -32,17 +32,17 @@ _MIDDLE_MCP = dofs.KEYPOINT_NAMES.index("middle_mcp")
 
 
 def dense_visibility(problem: DepthProblem, p: np.ndarray, posed=None, pixels=None,
-                     pairs: int = PAIRS) -> np.ndarray:
+                     pairs: int = PAIRS, ahead: bool = False) -> np.ndarray:
     """The visibility pass at p (`posed`: posed_pool's arrays there, if known) with `pairs`
     data pairs instead of the tracker's few (a deterministic estimate on all of them: the
     size votes here, polish.py's finish); returns the visible pool points (P,) bool.
     `pixels`: a seed for drawing the paired hand pixels (the same for every call with it),
-    else the problem's own draws."""
+    else the problem's own draws. `ahead`: as `DepthProblem.update_visibility`'s."""
     saved = problem.data_points, problem.rng
     problem.data_points = pairs
     if pixels is not None:
         problem.rng = np.random.default_rng(pixels)
-    vis = problem.update_visibility(p, posed=posed)
+    vis = problem.update_visibility(p, posed=posed, ahead=ahead)
     problem.data_points, problem.rng = saved
     return vis
 

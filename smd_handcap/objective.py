@@ -106,7 +106,8 @@ def _crossing_rows():
 
 
 _CROSSING_ROWS = _crossing_rows()
-_CROSSING_LEFT, _CROSSING_RIGHT = np.argmax(_CROSSING_ROWS, 1), np.argmin(_CROSSING_ROWS, 1)   # its +1, −1 columns
+# each row's +1 and −1 columns: the rows as two index lookups (evaluate runs every iteration)
+_CROSSING_LEFT, _CROSSING_RIGHT = np.argmax(_CROSSING_ROWS, 1), np.argmin(_CROSSING_ROWS, 1)
 CROSSING_SLACK = np.deg2rad(3.0)      # rad: fingers may overlap this much before it costs
 _THUMB = dofs.digit_params("thumb")
 _FINGER_ROWS = 3 * (1 + 6)   # jacobian_rows: the joint parameters' blocks start here (after skinning, palm)
@@ -198,7 +199,8 @@ class DepthProblem:
         # axis by a degree or so; the skinning and the palm's rows are always exact)
         self.jacobian_every = max(1, int(jacobian_every))
         self._full_rows = None
-        self._rows_ahead = None                         # (pose, its jacobian_rows) from a visibility pass
+        self._rows_ahead = None         # (pose, its jacobian_rows, model) from a visibility pass
+        self._skinned = None            # (pose, skinning matrices, model) last made there
         self._n_evaluations = 0
         self.last_fit = None                           # FitReport of the solved pose, if known
         self.active = None                             # (n,) bool: parameters being solved
@@ -244,8 +246,7 @@ class DepthProblem:
         packed = self._packed_buffer(n_model)        # rows: this iteration's points, then pairs
         self.pool.packed.take(self.idx, axis=0, out=packed[:n_model])
         self._n_evaluations += 1
-        ahead, self._rows_ahead = self._rows_ahead, None
-        ahead = ahead[1] if ahead is not None and ahead[0] is p else None    # made by the pass at p
+        ahead = self._take_rows_ahead(p)
         if (self._n_evaluations - 1) % self.jacobian_every and self._full_rows is not None:
             if ahead is None:
                 rows = kinematics.jacobian_rows(self.model, p, self._full_rows)   # lagged fingers
@@ -425,7 +426,7 @@ class DepthProblem:
         rows = self._last_rows if p is self.last_p else None       # this pose's, if evaluated
         if rows is None and skinning is None and ahead:
             rows = kinematics.jacobian_rows(self.model, p)
-            self._rows_ahead = (p, rows)
+            self._rows_ahead = (p, rows, self.model)
         if skinning is None:
             skinning = (kinematics.skinning_from_rows(rows) if rows is not None
                         else kinematics.skinning_matrices(self.model, p))
@@ -445,8 +446,25 @@ class DepthProblem:
         self.thumb_seen = float(self.pool.digit_share[0] @ vis)
         if self.hold_pose is not None:
             self.hold_weight[_THUMB] = self.hold if self.thumb_seen < THUMB_HOLD_SEEN else 0.0
-        self._hold_on = self.hold_pose is not None and bool(self.hold_weight.any())   # (per iteration: cached)
+        # (read at every evaluation: kept, not recomputed)
+        self._hold_on = self.hold_pose is not None and bool(self.hold_weight.any())
         return vis
+
+    def _take_rows_ahead(self, p: np.ndarray) -> np.ndarray | None:
+        """p's `jacobian_rows` if the last visibility pass made them for an evaluation at p
+        (`update_visibility(ahead=True)`), else None; either way they are used up."""
+        ahead, self._rows_ahead = self._rows_ahead, None
+        if ahead is not None and ahead[2] is self.model and (ahead[0] is p or np.array_equal(ahead[0], p)):
+            return ahead[1]
+        return None
+
+    def _skinning_at(self, p: np.ndarray) -> np.ndarray:
+        """(B,3,4) skinning matrices at p (those of the last `gauss_newton_system` without
+        its matrix if made at p: polish.py's last step, then fit_report at its pose)."""
+        known = self._skinned
+        if known is not None and known[2] is self.model and np.array_equal(known[0], p):
+            return known[1]
+        return kinematics.skinning_matrices(self.model, p)
 
     @property
     def _holding(self) -> bool:
@@ -494,9 +512,12 @@ class DepthProblem:
         packed = np.ascontiguousarray(np.concatenate([self.pool.packed.take(idx, axis=0),
                                                       self._corr_packed]).T)   # (4B,N+M)
         if with_matrix:
-            x, jac = kinematics.apply_rows(kinematics.jacobian_rows(self.model, p), packed)
+            rows = self._take_rows_ahead(p)
+            rows = kinematics.jacobian_rows(self.model, p) if rows is None else rows
+            x, jac = kinematics.apply_rows(rows, packed)
         else:                              # the points alone: skinning, no Jacobian rows
             a = kinematics.skinning_matrices(self.model, p)                    # (B,3,4)
+            self._skinned = (np.array(p, float), a, self.model)
             x, jac = a.transpose(1, 0, 2).reshape(3, -1) @ packed, None        # (3,N+M)
         if self.scale != 1.0:
             t = p[:3, None]
@@ -578,7 +599,7 @@ class DepthProblem:
 
     def fit_report(self, p: np.ndarray) -> "FitReport":
         """How well the pose explains the frame, both ways (model -> data, data -> model)."""
-        pts, nrm, occ = posed_pool(self.model, p, self.pool, self.scale)
+        pts, nrm, occ = posed_pool(self.model, p, self.pool, self.scale, self._skinning_at(p))
         vis = visible_points(pts, nrm, occ, self.obs.intr)
         if not vis.any():
             return FitReport(np.inf, 0.0, 0.0)

@@ -50,10 +50,10 @@ def repair_holes(depth: np.ndarray, mask: np.ndarray, radius: int = 2) -> np.nda
     valid = (depth > 0) & mask
     k = 2 * radius + 1
     closed = cv2.morphologyEx(valid.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((k, k), np.uint8)) > 0
-    num = cv2.blur(np.where(valid, depth, 0).astype(np.float32), (k, k))
+    out = np.where(valid, depth, 0).astype(np.float32)
+    num = cv2.blur(out, (k, k))
     den = cv2.blur(valid.astype(np.float32), (k, k))
     fill = closed & ~valid & (den > 0.2)
-    out = np.where(valid, depth, 0).astype(np.float32)
     out[fill] = num[fill] / den[fill]
     return out
 
@@ -74,8 +74,11 @@ def make_observation(depth: np.ndarray, mask: np.ndarray, intr: Intrinsics,
     # OpenCV labels the valid pixels 1..n in raster order
     _, label = cv2.distanceTransformWithLabels((~valid).astype(np.uint8), cv2.DIST_L2, 5,
                                                labelType=cv2.DIST_LABEL_PIXEL)
-    nearest = np.flatnonzero(valid)[label - 1]                   # (h,w) flat index
-    nv, nu = np.divmod(nearest, d.shape[1])
+    rows, cols = np.nonzero(valid)                               # (raster order)
+    label -= 1
+    nv, nu = rows[label], cols[label]                            # (h,w) its row and column
+    nearest = nv * d.shape[1]                                    # (h,w) flat index
+    nearest += nu
     d_ext = d.reshape(-1)[nearest]
     # surface normals from depth gradients (eq. 4, exact for the pinhole camera):
     # n ∝ (fx Z_u, fy Z_v, −(Z + a fx Z_u + b fy Z_v)) with the ray (a, b, 1) of each pixel

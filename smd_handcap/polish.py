@@ -41,7 +41,7 @@ def polish(problem: DepthProblem, p: np.ndarray, steps: int, points: int = POINT
     collision model made at p."""
     if steps <= 0:
         return p
-    visible = dense_visibility(problem, p, pairs=pairs)
+    visible = dense_visibility(problem, p, pairs=pairs, ahead=True)     # (its rows: the first system's)
     idx = np.flatnonzero(visible)
     idx = idx[::max(1, -(-len(idx) // points))]
     if len(idx) == 0:

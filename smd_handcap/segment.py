@@ -24,17 +24,24 @@ def components_touching(mask: np.ndarray, seeds_uv: np.ndarray, min_pixels: int 
     # components of the mask with 1-2 px sensor holes bridged, so a finger separated from
     # the palm by an edge hole stays part of the hand
     bridged = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8))
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(bridged, connectivity=8)
+    # (the labels alone: OpenCV's statistics cost 4x the labelling, the areas are one count)
+    n, labels = cv2.connectedComponents(bridged, connectivity=8)
     h, w = mask.shape
     u = np.clip(np.rint(seeds_uv[:, 0]).astype(int), 0, w - 1)
     v = np.clip(np.rint(seeds_uv[:, 1]).astype(int), 0, h - 1)
-    hit = np.unique(labels[v, u])
-    hit = hit[hit > 0]
+    hit = np.flatnonzero(np.bincount(labels[v, u], minlength=n)[1:]) + 1     # (0: background)
     if len(hit) == 0:
         return np.zeros_like(mask, dtype=bool)
-    keep = np.zeros(n, dtype=bool)                 # a lookup table: np.isin is 10x slower
-    keep[hit[stats[hit, cv2.CC_STAT_AREA] >= min_pixels]] = True
-    return mask & keep[labels]
+    if len(hit) <= 3:                              # the usual case: a compare per component
+        keep = np.zeros_like(mask, dtype=bool)
+        for label in hit:
+            component = labels == label
+            if np.count_nonzero(component) >= min_pixels:
+                keep |= component
+        return mask & keep
+    lut = np.zeros(n, dtype=bool)                  # a lookup table: np.isin is 10x slower
+    lut[hit[np.bincount(labels.ravel(), minlength=n)[hit] >= min_pixels]] = True
+    return mask & lut[labels]
 
 
 def wrist_cut(depth: np.ndarray, mask: np.ndarray, intr: Intrinsics, wrist: np.ndarray,
