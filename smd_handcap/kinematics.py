@@ -44,8 +44,6 @@ def skew(a: np.ndarray) -> np.ndarray:
     return (a @ _SKEW).reshape(a.shape[:-1] + (3, 3))
 
 
-_I3 = np.eye(3)
-_I9 = np.eye(3).reshape(9)
 
 
 def palm_rotation(r: np.ndarray) -> np.ndarray:
@@ -70,7 +68,7 @@ def palm_axes(r: np.ndarray) -> np.ndarray:
     """(3,3) rows: world axes of the rz, rx, ry rotations at `r (3,)` (z, Rz·x, Rz·Rx·y)."""
     cz, sz = math.cos(r[0]), math.sin(r[0])
     cx, sx = math.cos(r[1]), math.sin(r[1])
-    return np.array([[0.0, 0.0, 1.0], [cz, sz, 0.0], [-sz * cx, cz * cx, sx]])
+    return np.array([0.0, 0.0, 1.0, cz, sz, 0.0, -sz * cx, cz * cx, sx]).reshape(3, 3)
 
 
 def palm_euler(rot: np.ndarray) -> np.ndarray:
@@ -108,17 +106,36 @@ class _Plan:
         # the same as slices where evenly spaced (every mapped hand: 5 chains of 3 bones):
         # basic slicing is a view, fancy indexing a copy
         self.level_slices = [(_as_slice(lv), _as_slice(pa)) for lv, pa in zip(self.levels, self.level_parent)]
-        self.rest_local_pair = np.repeat(self.rest_local[:, None], 2, axis=1)   # (B,2,4,4)
+        # per bone [frame before the joints | posed bone] relative to the parent's posed bone,
+        # side by side (B,4,8) so that one product gives both; _forward_single sets the right
+        # half's rotation, this is its start
+        self.rest_local_wide = np.concatenate([self.rest_local, self.rest_local], axis=2)   # (B,4,8)
         self.rest_local_rot = self.rest_local[:, :3, :3].copy()
-        joint_skew = skew(model.joint_axis)                            # (K,3,3)
-        self.rodrigues_basis = np.stack([np.broadcast_to(np.eye(3), joint_skew.shape),
-                                         joint_skew, joint_skew @ joint_skew], 1).reshape(-1, 3, 9)
+        # Rodrigues per slot (B·3 of them, bone-major), so the rotations come out already in
+        # slot order: angle = p[slot_param]·slot_factor; an identity slot has factor 0 and
+        # [a]× = 0, so its rotation is exactly I for any finite pose
+        has_joint = self.slots.reshape(-1) < k
+        self.slot_param = np.zeros(b * 3, dtype=int)                     # (3B,)
+        self.slot_param[has_joint] = model.joint_param[self.slots.reshape(-1)[has_joint]]
+        self.slot_factor = np.zeros(b * 3)                               # (3B,)
+        self.slot_factor[has_joint] = model.joint_factor[self.slots.reshape(-1)[has_joint]]
+        slot_skew = skew(self.slot_axis.reshape(-1, 3))                   # (3B,3,3), 0 for identity slots
+        self.slot_rodrigues = np.stack([np.broadcast_to(np.eye(3), slot_skew.shape),   # (3B,3,9)
+                                        slot_skew, slot_skew @ slot_skew], 1).reshape(-1, 3, 9)
+        self.rodrigues_coef = np.zeros((b * 3, 1, 3))     # (3B,1,3) start of (1, sin, 1 − cos): the 1s
+        self.rodrigues_coef[:, 0, 0] = 1.0
+        self.prefix_init = np.zeros((b, 3, 3, 3))         # (B,3,3,3) start of the slot prefixes: [:, 0] = I
+        self.prefix_init[:, 0] = np.eye(3)
+        self.joint_axis_col = model.joint_axis[..., None].copy()   # (K,3,1) joint axes as columns (matvecs)
+        self.n_bones = b
         # root_transform without the palm's own T(t)·R(r): canonical · T(−wrist), then the
         # palm bone's rest matrix
         fixed = np.eye(4)
         fixed[:3, :3] = model.canonical
         fixed[:3, 3] = -model.canonical @ model.wrist
         self.palm_rest = fixed @ self.rest[0]
+        # (4,8) it twice: the palm has no joints, its frame before them is its pose
+        self.palm_rest_wide = np.concatenate([self.palm_rest, self.palm_rest], axis=1)
         self.desc = model.descendants()                          # (B,B)
         self.joint_desc = self.desc[model.joint_bone].astype(float)   # (K,B)
         k = len(model.joint_bone)
@@ -131,14 +148,31 @@ class _Plan:
         flat[self.slots.reshape(-1)] = np.arange(b * 3)
         self.joint_slot = flat[:k]
         # finger parameter p moves bone b by Σ_k C_pk D_kb (a_k × ·): C = coupling, D = bone b
-        # below joint k. Only (p, b) pairs on one finger are non-zero: kept as a list
+        # below joint k. Only (p, b) pairs q on one finger are non-zero: kept as a list
         cd = self.coupling_t[:, None, :] * self.joint_desc.T[None, :, :]        # (20,B,K)
         self.pair_param, self.pair_bone = np.nonzero(np.any(cd != 0, axis=-1))
         self.pair_cd = np.ascontiguousarray(cd[self.pair_param, self.pair_bone])  # (Q,K)
-        self.pair_row = self.pair_param + 7           # row block in jacobian_rows' layout
-        # the palm translations' blocks: d x / d t_i = e_i, as Σ_b w_b = 1 (the w slots)
-        self.translation_rows = np.zeros((3, 3, b, 4))
-        self.translation_rows[[0, 1, 2], [0, 1, 2], :, 3] = 1.0
+        # the pairs grouped by the M moved bones, each bone's pairs padded to the most any
+        # has (n), so that their blocks are one (3n,3) @ (3,4) product per bone; padding
+        # repeats pair 0 and its result is discarded
+        moved = np.unique(self.pair_bone)
+        self.moved_bones = _as_slice(moved)               # the bones some finger parameter moves
+        per_bone = [np.flatnonzero(self.pair_bone == i) for i in moved]
+        n = max(len(qs) for qs in per_bone)
+        self.bone_pair = np.zeros((len(moved), n), dtype=int)          # (M,n) pair q in slot (m, i)
+        # jacobian_rows' start (27,3,B,4): zeros but the palm translations' blocks,
+        # d x / d t_i = e_i, as Σ_b w_b = 1 (the w slots)
+        self.rows_init = np.zeros((dofs.N_PARAMS + 1, 3, b, 4))
+        self.rows_init[[1, 2, 3], [0, 1, 2], :, 3] = 1.0
+        # where each (3,4) block of bone_pair lands in the flat rows (row block p + 7, bone
+        # b); padding lands in the palm rotations' rows 4..6, which are written afterwards
+        flat = np.arange(self.rows_init.size).reshape(self.rows_init.shape)
+        self.bone_pair_flat = np.broadcast_to(flat[4, :, 0, :], (len(moved), n, 3, 4)).copy()   # (M,n,3,4)
+        for m, qs in enumerate(per_bone):
+            self.bone_pair[m, :len(qs)] = qs
+            self.bone_pair_flat[m, :len(qs)] = flat[self.pair_param[qs] + 7, :, self.pair_bone[qs], :]
+        self.bone_pair_flat = self.bone_pair_flat.reshape(-1)          # (M·n·12,) flat index in the rows
+        self.bone_pair = self.bone_pair.reshape(-1)                    # (M·n,)
         self.kp_rest_h = np.concatenate([model.keypoint_rest, np.ones((len(model.keypoint_rest), 1))], 1)
 
 
@@ -221,38 +255,46 @@ def pose_bones(model: HandModel, params: np.ndarray, *, _frames=None, _slots=Non
 def _forward_single(model: HandModel, p: np.ndarray):
     """One pose (26,): posed bones g (B,4,4), the frames before each bone's joints (B,4,4)
     and the slot rotations' prefixes (B,3,3,3). Same maths as pose_bones in fewer NumPy
-    calls (the inner loop's cost is their count, not their arithmetic)."""
-    pl = plan(model)
-    ang = p[model.joint_param] * model.joint_factor
+    calls (the inner loop's cost is their count, not their arithmetic). g and the frames
+    are views of one new (B,4,8) array, the prefixes a new array: nothing is reused."""
+    return _forward(plan(model), p)
+
+
+def _forward(pl: _Plan, p: np.ndarray):
+    """`_forward_single` given the model's plan. Products write straight into the arrays
+    they belong to (out=) instead of being copied there; every product has the operands,
+    and so the rounding, it had when it was copied."""
+    b = pl.n_bones
+    ang = p[pl.slot_param] * pl.slot_factor                         # (3B,) rad, 0 in identity slots
     # Rodrigues R = I + sin·[a]× + (1 − cos)·[a]×², row-major, as one batched product
-    coef = np.empty((len(ang), 1, 3))
-    coef[:, 0, 0] = 1.0
-    coef[:, 0, 1] = np.sin(ang)
-    coef[:, 0, 2] = 1.0 - np.cos(ang)
-    rots = np.empty((len(ang) + 1, 9))
-    rots[-1] = _I9
-    rots[:-1] = (coef @ pl.rodrigues_basis)[:, 0]
-    slot = rots.reshape(-1, 3, 3)[pl.slots]                         # (B,3,3,3)
-    pre1 = slot[:, 0] @ slot[:, 1]
-    cz, sz = math.cos(p[3]), math.sin(p[3])         # palm_rotation for one pose, in floats
-    cx, sx = math.cos(p[4]), math.sin(p[4])
-    cy, sy = math.cos(p[5]), math.sin(p[5])
-    palm = np.array([[cz * cy - sz * sx * sy, -sz * cx, cz * sy + sz * sx * cy, p[0]],
-                     [sz * cy + cz * sx * sy, cz * cx, sz * sy - cz * sx * cy, p[1]],
-                     [-cx * sy, sx, cx * cy, p[2]],
-                     [0.0, 0.0, 0.0, 1.0]])
-    # per bone: [frame before the joints, posed bone] relative to the parent's posed bone
-    step = pl.rest_local_pair.copy()                                # (B,2,4,4)
-    step[:, 1, :3, :3] = pl.rest_local_rot @ (pre1 @ slot[:, 2])
-    posed = np.empty((model.n_bones, 2, 4, 4))                      # [:, 0] frames, [:, 1] g
-    posed[0] = palm @ pl.palm_rest                  # = root_transform · rest of the palm
-    for bones, parents in pl.level_slices:
-        posed[bones] = posed[parents, 1][:, None] @ step[bones]
-    prefix = np.empty_like(slot)
-    prefix[:, 0] = _I3
+    s, c = np.sin(ang), np.cos(ang)
+    coef = pl.rodrigues_coef.copy()                                 # (3B,1,3)
+    coef[:, 0, 1] = s
+    np.subtract(1.0, c, out=coef[:, 0, 2])
+    slot = (coef @ pl.slot_rodrigues).reshape(b, 3, 3, 3)          # (B,3,3,3)
+    prefix = pl.prefix_init.copy()                                  # I, S0, S0·S1
     prefix[:, 1] = slot[:, 0]
-    prefix[:, 2] = pre1
-    return posed[:, 1], posed[:, 0], prefix
+    pre1 = np.matmul(slot[:, 0], slot[:, 1], out=prefix[:, 2])
+    t0, t1, t2, rz, rx, ry = p[:6].tolist()
+    cz, sz = math.cos(rz), math.sin(rz)             # palm_rotation for one pose, in floats
+    cx, sx = math.cos(rx), math.sin(rx)
+    cy, sy = math.cos(ry), math.sin(ry)
+    palm = np.array([cz * cy - sz * sx * sy, -sz * cx, cz * sy + sz * sx * cy, t0,
+                     sz * cy + cz * sx * sy, cz * cx, sz * sy - cz * sx * cy, t1,
+                     -cx * sy, sx, cx * cy, t2,
+                     0.0, 0.0, 0.0, 1.0]).reshape(4, 4)
+    # per bone: [frame before the joints | posed bone] relative to the parent's posed bone
+    step = pl.rest_local_wide.copy()                                # (B,4,8)
+    np.matmul(pl.rest_local_rot, pre1 @ slot[:, 2], out=step[:, :3, 4:7])
+    # each level's bones: parent's posed bone @ [frame | bone], one 4×8 product per bone.
+    # (The 4-term products give each element as one fused multiply-add chain whatever the
+    # operands' shapes, here as when [frame] and [bone] were separate 4×4 products:
+    # checked to the bit; not so for the longer sums in jacobian_rows.)
+    posed = np.empty((b, 4, 8))                                     # [..., :4] frames, [..., 4:] g
+    palm.dot(pl.palm_rest_wide, out=posed[0])        # = root_transform · rest of the palm, twice
+    for bones, parents in pl.level_slices:
+        np.matmul(posed[parents, :, 4:], step[bones], out=posed[bones])
+    return posed[:, :, 4:], posed[:, :, :4], prefix
 
 
 def skinning_matrices(model: HandModel, params: np.ndarray) -> np.ndarray:
@@ -349,27 +391,34 @@ def jacobian_rows(model: HandModel, params: np.ndarray, finger_rows: np.ndarray 
     blocks (rows 21..80) are reused instead of recomputed (the tracker's lagged Jacobian,
     DepthProblem.jacobian_every); the skinning and the palm rows are always this pose's."""
     pl = plan(model)
-    b = model.n_bones
-    g, frames, prefix = _forward_single(model, params)
-    a = np.matmul(g[:, :3, :], pl.rest_inv)                        # (B,3,4) skinning matrices
+    b = pl.n_bones
+    g, frames, prefix = _forward(pl, params)
+    out = (pl.rows_init if finger_rows is None else finger_rows.reshape(pl.rows_init.shape)).copy()
+    # the skinning matrices A_b (B,3,4), written where they go: rows 0..2, as (3,B,4)
+    a = np.matmul(g[:, :3, :], pl.rest_inv, out=out[0].transpose(1, 0, 2))
     if finger_rows is None:
-        out = np.zeros((dofs.N_PARAMS + 1, 3, b, 4))
-        out[1:4] = pl.translation_rows
-        # world axes of the elemental joints: slot j of bone b turns about frame_b · prefix_j · axis
-        slot_axes = frames[:, None, :3, :3] @ (prefix @ pl.slot_axis[..., None])   # (B,3,3,1): matvecs
-        skew_k = skew(slot_axes.reshape(-1, 3)[pl.joint_slot])      # (K,3,3) [a_k]×
-        # Σ_k C_pk D_kb [a_k]× (A_b − o_k e4ᵀ) for the (param, bone) pairs q of one finger
-        f_q = (pl.pair_cd @ skew_k.reshape(-1, 9)).reshape(-1, 3, 3) @ a[pl.pair_bone]   # (Q,3,4)
-        f_q[:, :, 3] -= pl.pair_cd @ (skew_k @ frames[model.joint_bone, :3, 3:])[:, :, 0]
-        out[pl.pair_row, :, pl.pair_bone, :] = f_q
-    else:
-        out = finger_rows.reshape(dofs.N_PARAMS + 1, 3, b, 4).copy()
-    out[0] = a.transpose(1, 0, 2)
+        # world axes of the elemental joints: joint k in slot j of bone b turns about
+        # frame_b · prefix_j · axis_k through o_k, frame_b's origin
+        frames_k = frames.take(model.joint_bone, 0)                     # (K,4,4)
+        prefix_k = prefix.reshape(-1, 3, 3).take(pl.joint_slot, 0)      # (K,3,3)
+        axes_k = frames_k[:, :3, :3] @ (prefix_k @ pl.joint_axis_col)   # (K,3,1): matvecs
+        skew9 = axes_k.reshape(-1, 3).dot(_SKEW)                        # (K,9) [a_k]× (skew)
+        # Σ_k C_pk D_kb [a_k]× (A_b − o_k e4ᵀ) for the (param, bone) pairs q of one finger.
+        # The Σ_k (K terms) keep the pair order and count they always had: a longer BLAS
+        # sum may round differently by where its row falls (the last of 53 does). The
+        # 3-term products by A_b do not, and go by bone: (M,3n,3) @ (M,3,4)
+        a_moved = a[pl.moved_bones]
+        f_q = pl.pair_cd.dot(skew9).take(pl.bone_pair, 0).reshape(len(a_moved), -1, 3) @ a_moved   # (M,3n,4)
+        a_cross_o = (skew9.reshape(-1, 3, 3) @ frames_k[:, :3, 3:])[:, :, 0]   # (K,3) a_k × o_k
+        o_q = pl.pair_cd.dot(a_cross_o).take(pl.bone_pair, 0)          # (M·n,3)
+        f_w = f_q.reshape(-1, 4)[:, 3]                                  # the w column
+        f_w -= o_q.ravel()
+        out.ravel()[pl.bone_pair_flat] = f_q.ravel()                    # padding into rows 4..6
     # palm rotations r: [ω_r]× (A_b x − t) on every bone = [ω_r]× A_b, less ω_r × t on w
-    skew_r = (palm_axes(params[3:6]) @ _SKEW).reshape(9, 3)          # rows (r, i)
-    palm = skew_r @ out[0].reshape(3, 4 * b)                          # (9,4B)
-    palm[:, 3::4] -= (skew_r @ params[:3])[:, None]
-    out[4:7] = palm.reshape(3, 3, b, 4)
+    skew_r = palm_axes(params[3:6]).dot(_SKEW).reshape(9, 3)          # rows (r, i)
+    palm = skew_r.dot(out[0].reshape(3, 4 * b), out=out[4:7].reshape(9, 4 * b))   # (9,4B)
+    palm_w = palm[:, 3::4]
+    np.subtract(palm_w, skew_r.dot(params[:3])[:, None], out=palm_w)
     return out.reshape(3 * (dofs.N_PARAMS + 1), 4 * b)
 
 

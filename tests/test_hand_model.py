@@ -152,3 +152,23 @@ def test_single_pose_fast_path_matches_the_batched_kinematics():
         g_batch = K.pose_bones(model, p[None])[0]
         np.testing.assert_allclose(g_single, g_batch, atol=1e-12)
         np.testing.assert_allclose(K.keypoints(model, p), K.keypoints(model, p[None])[0], atol=1e-12)
+
+
+def test_fast_path_results_are_new_arrays_and_lagged_rows_match(model):
+    """jacobian_rows and _forward_single write their products in place (out=) into arrays
+    of their own: a later call must not change what an earlier one returned (the
+    objective keeps its last full rows), and lagged rows differ from full ones only in
+    the joint-parameter blocks they reuse."""
+    rng = np.random.default_rng(5)
+    p, q = random_pose(rng), random_pose(rng)
+    rows_p = K.jacobian_rows(model, p)
+    kept = rows_p.copy()
+    fwd_p = [x.copy() for x in K._forward_single(model, p)]
+    rows_q = K.jacobian_rows(model, q)
+    lagged = K.jacobian_rows(model, q, rows_p)
+    K._forward_single(model, q)
+    assert np.array_equal(rows_p, kept)
+    assert all(np.array_equal(x, y) for x, y in zip(K._forward_single(model, p), fwd_p))
+    assert np.array_equal(lagged[:21], rows_q[:21])
+    assert np.array_equal(lagged[21:], rows_p[21:])
+    np.testing.assert_array_equal(K.skinning_from_rows(rows_q), K.skinning_matrices(model, q))
