@@ -458,9 +458,10 @@ class DepthProblem:
             return ahead[1]
         return None
 
-    def _skinning_at(self, p: np.ndarray) -> np.ndarray:
+    def skinning_at(self, p: np.ndarray) -> np.ndarray:
         """(B,3,4) skinning matrices at p (those of the last `gauss_newton_system` without
-        its matrix if made at p: polish.py's last step, then fit_report at its pose)."""
+        its matrix if made at p: polish.py's last step, then fit_report and the tracker's
+        keypoints at its pose)."""
         known = self._skinned
         if known is not None and known[2] is self.model and np.array_equal(known[0], p):
             return known[1]
@@ -599,7 +600,7 @@ class DepthProblem:
 
     def fit_report(self, p: np.ndarray) -> "FitReport":
         """How well the pose explains the frame, both ways (model -> data, data -> model)."""
-        pts, nrm, occ = posed_pool(self.model, p, self.pool, self.scale, self._skinning_at(p))
+        pts, nrm, occ = posed_pool(self.model, p, self.pool, self.scale, self.skinning_at(p))
         vis = visible_points(pts, nrm, occ, self.obs.intr)
         if not vis.any():
             return FitReport(np.inf, 0.0, 0.0)

@@ -143,7 +143,9 @@ class Tracker:
             self.params = p
         why = (f"track lost: residual {rms * 1000:.1f} mm, {fit.coverage:.0%} of the model on the "
                f"hand, {fit.explained:.0%} of the hand explained") if lost else None
-        return FrameResult(params=p, keypoints=self.keypoints(p), lost=bool(lost),
+        # (the skinning at p if the problem made it there: polish.py's last step)
+        skinning = problem.skinning_at(p) if problem.model is self.model else None
+        return FrameResult(params=p, keypoints=self.keypoints(p, skinning), lost=bool(lost),
                            seconds=time.perf_counter() - t0, iterations=iters,
                            residual_mm=rms * 1000, scale=self.scale, error=why)
 
