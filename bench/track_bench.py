@@ -26,7 +26,7 @@ from smd_handcap import dofs, synth  # noqa: E402
 from smd_handcap.default_hand import default_hand  # noqa: E402
 from smd_handcap.take import Take  # noqa: E402
 from smd_handcap.tracker import Tracker, TrackerSettings, run_tracker, track_take  # noqa: E402
-from smd_handcap.two_pass import track_take_both_ways  # noqa: E402
+from smd_handcap.two_pass import backward_settings, per_pass_settings, track_take_both_ways  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1] / "build" / "bench"
 
@@ -98,22 +98,25 @@ def bench_takes(frames: int, resolutions, motions, mismatched: bool = True):
 
 
 def accuracy_table(frames: int, resolutions, motions, mismatched: bool):
-    print("Accuracy and speed (keypoint errors in mm, matched hand unless noted)")
+    print("Forward pass alone (`track --forward`, causal: as a live capture would be tracked; "
+          "keypoint errors in mm, matched hand unless noted)")
     print(HEADER)
     for name, path in bench_takes(frames, resolutions, motions, mismatched):
         print(row(name, run(path)), flush=True)
 
 
-def run_to_run(frames: int, resolutions, motions, seeds=(1, 2), mismatched: bool = True):
+def run_to_run(frames: int, resolutions, motions, seeds=(1, 2), mismatched: bool = True,
+               both_ways: bool = False):
     """The takes again with other tracker seeds (the sample draws): tracking is
     path-dependent, one seed's row can be a few mm and many frames away from another's;
     a row that fails with every seed fails for a reason."""
-    print(f"\nRun to run: the takes with tracker seeds 0 (above), {', '.join(map(str, seeds))}"
+    how = "both ways" if both_ways else "forward alone"
+    print(f"\nRun to run, {how}: the takes with tracker seeds 0 (above), {', '.join(map(str, seeds))}"
           " (mean mm / % frames < 20 mm)")
     for name, path in bench_takes(frames, resolutions, motions, mismatched):
         cells = []
         for seed in seeds:
-            m = run(path, TrackerSettings(seed=seed))
+            m = run(path, TrackerSettings(seed=seed), both_ways=both_ways)
             cells.append(f"{m['mean']:5.1f} / {m['under20']:5.1f}")
         print(f"{name:34s} " + "   ".join(cells), flush=True)
 
@@ -131,11 +134,13 @@ def digit_lengths(frames: int, motions, votes: int = 0):
 
 
 def both_ways(frames: int, resolutions, motions):
-    """Every take solved both ways (`track --both-ways`: forward, back from the forward
-    pass's last pose with its calibrated hand, the two averaged; each pass half the
+    """Every take solved both ways (`track`'s default: forward, back from the forward pass's
+    last pose with its calibrated hand, the two averaged; two_pass.py's share of the
     iterations): ms are both passes'."""
-    print("\nBoth ways (forward, then backward from its last pose, averaged; each pass half the "
-          "iterations; ms: both passes)")
+    forward = per_pass_settings()
+    print(f"Both ways (the default for a recorded take: forward at {forward.iterations} iterations, "
+          f"then backward from its last pose at {backward_settings(forward).iterations}, averaged; "
+          "ms: both passes; keypoint errors in mm, matched hand unless noted)")
     print(HEADER)
     for name, path in bench_takes(frames, resolutions, motions):
         print(row(name, run(path, both_ways=True)), flush=True)
@@ -195,18 +200,23 @@ def baselines(frames: int):
 
 
 def memory(frames: int):
-    """Peak traced memory while tracking the first 20 frames vs the whole take: frames are
-    streamed, so the peak must not grow with take length."""
+    """Peak traced memory while tracking the first 20 frames vs the whole take, forward and
+    (a 20-frame take against the whole one) both ways: frames are streamed, read again going
+    back, so the peak must not grow with take length."""
     import tracemalloc
     path = take_path("tap", 320, 240, frames)
     run(path, TrackerSettings(), 2)           # model, caches and imports outside the measurement
     print(f"\nMemory (tracemalloc peak while tracking {path.name})")
-    for n in (20, frames):
-        tracemalloc.start()
-        run(path, TrackerSettings(), n)
-        _, peak = tracemalloc.get_traced_memory()
-        tracemalloc.stop()
-        print(f"  {n:4d} frames: peak {peak / 2**20:6.1f} MiB", flush=True)
+    for both in (False, True):
+        for n in (20, frames):
+            # (both ways solves a whole take before it returns: a 20-frame take of its own)
+            take = take_path("tap", 320, 240, n) if both else path
+            tracemalloc.start()
+            run(take, TrackerSettings(), None if both else n, both_ways=both)
+            _, peak = tracemalloc.get_traced_memory()
+            tracemalloc.stop()
+            print(f"  {'both ways' if both else 'forward':9s} {n:4d} frames: peak {peak / 2**20:6.1f} MiB",
+                  flush=True)
 
 
 def reference_ms(repeats: int = 5) -> float:
@@ -240,8 +250,10 @@ def main(argv=None):
     if args.quick:
         accuracy_table(30, [(320, 240)], motions, mismatched=False)
     else:
-        accuracy_table(args.frames, [(320, 240), (640, 480)], motions, mismatched=True)
         both_ways(args.frames, [(320, 240), (640, 480)], motions)
+        run_to_run(args.frames, [(320, 240), (640, 480)], motions, both_ways=True)
+        print()
+        accuracy_table(args.frames, [(320, 240), (640, 480)], motions, mismatched=True)
         run_to_run(args.frames, [(320, 240), (640, 480)], motions)
         digit_lengths(args.frames, motions)
         reused_hand(args.frames, motions)

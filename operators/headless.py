@@ -44,9 +44,12 @@ def make_parser(prog: str) -> argparse.ArgumentParser:
                         "(default: pose with --rig, auto without)")
     p.add_argument("--frames", metavar="A-B", help="take frames to solve (0-based, inclusive)")
     p.add_argument("--iterations", type=int, help="optimiser iterations per frame")
-    p.add_argument("--both-ways", action="store_true",
-                   help="solve forward, then backward from the last frame, and keep the mean "
-                        "(more accurate where the depth shows a joint poorly; twice the time)")
+    p.add_argument("--forward", action="store_true",
+                   help="solve forward only, each frame from the ones before it; by default a take "
+                        "is solved both ways: forward, then backward from the last frame, keeping "
+                        "the mean (more accurate where the depth shows a joint poorly, about the "
+                        "same time)")
+    p.add_argument("--both-ways", action="store_true", help=argparse.SUPPRESS)   # the default
     p.add_argument("--no-smooth", action="store_true", help="bake the raw motion, unfiltered")
     p.add_argument("--action", metavar="NAME", help="name of the baked action (default: the take's)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -57,6 +60,8 @@ def _outputs_ok(args) -> None:
     outs = ([args.save] if args.save else []) + list(args.export) + ([args.npz] if args.npz else [])
     if not outs:
         raise JobError("nothing to write: give --save OUT.blend and/or --export OUT.fbx|.bvh|.glb")
+    if args.forward and args.both_ways:
+        raise JobError("--forward and --both-ways: choose one (both ways is the default)")
     from .export import FORMATS
     if args.save and not args.save.lower().endswith(".blend"):
         raise JobError(f"--save {args.save}: must end in .blend")
@@ -177,7 +182,7 @@ def job(args, log) -> dict:
             log(f"solved {done}/{total} frames")
 
     try:
-        solved = solve_all(context, init, progress=progress, settings=settings, both_ways=args.both_ways)
+        solved = solve_all(context, init, progress=progress, settings=settings, both_ways=not args.forward)
     except SolveError as exc:
         raise JobError(str(exc)) from None
     t_solve = time.perf_counter()

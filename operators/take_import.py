@@ -51,10 +51,11 @@ class SMDHAND_PG_scene(bpy.types.PropertyGroup):
                                     "(pose the hand roughly over the point cloud)"),
                ('AUTO', "Automatic", "Let the tracker find the hand on the first frame")))
     both_ways: BoolProperty(
-        name="Both Ways", default=False,
+        name="Both Ways", default=True,
         description="Solve forward, then backward from the last frame, and keep the mean of the "
                     "two: more accurate where the depth shows a joint poorly (fingers curling "
-                    "away from the camera), twice the time")
+                    "away from the camera), about the same time. Off: forward only, each frame "
+                    "from the ones before it")
     frame_count: IntProperty(name="Frames", default=0, min=0,
                              description="Frames in the take (0: none imported)")
     solve_status: StringProperty(name="Status", default="")

@@ -85,10 +85,12 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--save-hand", metavar="HAND.npz",
                    help="write the calibrated hand (the model resized by the voted size and digit "
                         "lengths), for --model --size-frames 0 on other takes of the same person")
-    t.add_argument("--both-ways", action="store_true",
-                   help="solve the take forward, then backward from its last pose, and average "
-                        "(more accurate where the depth shows a joint poorly; twice the time; the "
-                        "result is written at the end)")
+    t.add_argument("--forward", action="store_true",
+                   help="solve forward only, each frame from the ones before it (as a live capture "
+                        "would be); by default a take is solved both ways: forward, then backward "
+                        "from its last pose, the two averaged (more accurate where the depth shows "
+                        "a joint poorly, about the same time)")
+    t.add_argument("--both-ways", action="store_true", help=argparse.SUPPRESS)   # the default
     t.add_argument("--side", choices=("right", "left"),
                    help="hand side of the built-in model (default right; must match --model)")
     t.add_argument("--model", metavar="MODEL.npz", help="a saved HandModel instead of the built-in hand")
@@ -233,7 +235,7 @@ def cmd_track(args) -> int:
 
     take = Take.open(args.take)
     from .tracker import Tracker, TrackerSettings, run_tracker   # after the take: bad takes fail fast
-    from .two_pass import per_pass_settings, run_both_ways
+    from .two_pass import backward_settings, per_pass_settings, run_both_ways
     model, model_name = _load_model(args)
     init_frame, init_kp = 0, None
     if args.init_keypoints:
@@ -257,17 +259,20 @@ def cmd_track(args) -> int:
             "model": model_name, "side": model.side, "init_keypoints": args.init_keypoints,
             "init_frame": init_frame if init_kp is not None else None,
             "settings": dataclasses.asdict(settings)}
-    if args.both_ways and init_kp is not None:
-        raise CliError("--both-ways starts from the depth alone; it takes no --init-keypoints")
-    meta["both_ways"] = bool(args.both_ways)
+    if args.forward and args.both_ways:
+        raise CliError("--forward and --both-ways: choose one (both ways is the default)")
+    both_ways = not args.forward
+    meta["both_ways"] = both_ways
     lost = 0
     t0 = time.perf_counter()
-    # both ways, each pass gets half the iterations (two_pass.py: better than one full pass)
-    tracker = Tracker(model, take.intrinsics, per_pass_settings(settings) if args.both_ways else settings)
-    if args.both_ways:      # both passes first (progress over 2n frames), then the mean is written
-        meta["iterations_per_pass"] = tracker.settings.iterations
+    # both ways, the passes share the frame's iterations (two_pass.py: better than one full pass)
+    tracker = Tracker(model, take.intrinsics, per_pass_settings(settings) if both_ways else settings)
+    if both_ways:           # both passes first (progress over 2n frames), then the mean is written
+        meta["iterations_per_pass"] = {"forward": tracker.settings.iterations,
+                                       "backward": backward_settings(tracker.settings).iterations}
         progress = Progress(2 * len(take), label="frame (both ways)", enabled=not args.quiet)
-        results = run_both_ways(tracker, take, progress=lambda i, n, r: progress.update(i + 1))
+        results = run_both_ways(tracker, take, progress=lambda i, n, r: progress.update(i + 1),
+                                init_keypoints=init_kp, init_frame=init_frame)
         progress = Progress(len(take), enabled=False)
     else:
         progress = Progress(len(take), enabled=not args.quiet)

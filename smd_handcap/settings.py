@@ -20,7 +20,8 @@ class TrackerSettings:
                                       #   the benchmark's median 31.8-33.6 ms at 34): 12 + 12 takes
                                       #   x 6 seeds 2.84 / 98.6 -> 2.88 / 98.2 (matched, mean mm /
                                       #   % frames < 20 mm), 3.05 / 98.0 -> 3.11 / 97.2, ~1 ms less
-                                      #   Solved both ways, half of them in each pass (two_pass.py)
+                                      #   Solved both ways (the default for a take): half of them
+                                      #   forward, fewer backward (two_pass.py)
     tol: float = 0.5                  # converged when the pose drifts < tol·PARAM_SCALE over
     drift_window: int = 5             #   this many iterations (net drift, not the noisy steps)
     min_iterations: int = 10          #   and at least this many were done

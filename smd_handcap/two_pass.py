@@ -8,17 +8,22 @@ so the mean of the two passes is nearer the truth than either; where one pass fi
 clearly worse, the other is kept (12 tuning takes x 3 tracker seeds: forward 3.41 mm,
 both ways 2.61 mm, frames with the worst keypoint under 20 mm 97.2 -> 98.8 %; 12
 mismatched hands x 3 seeds 4.06 -> 3.04 mm, 95.8 -> 99.0 %). It is not causal: for takes
-already recorded, not for live tracking.
+already recorded (the default for them: the CLI's `track`, the Blender solve), not for live
+tracking (`track --forward`, the forward pass alone).
 
-Each pass gets half the frame's iteration budget (`per_pass_settings`): two passes of 16
-iterations fit better than one of 32, and cost 1.25x, not 2x (what a frame costs besides
-its iterations, segmentation, visibility, the polish steps, is paid twice). The benchmark's
-takes at 320x240, 90 frames, 3 tracker seeds, forward at 32 against both ways at 16 + 16:
-the 12 mismatched hands 3.09 / 96.7 -> 2.49 / 99.9 (mean mm / % frames under 20 mm; the
-worst take 73.3 -> 97.8 %), the 4 matched 2.45 / 99.6 -> 2.22 / 100; median 30 -> 38 ms a
-frame (at 32 + 32 it was ~60 ms). 14 + 14 was 34-36 ms, but the fast takes' forward pass
-kept losing the hand (more than half their frames re-initialised on one seed); 12 + 12
-lost it more often still.
+The forward pass gets half the frame's iteration budget (`per_pass_settings`), the backward
+pass BACKWARD_SHARE of that (`backward_settings`, 16 + 8 by default): two short passes fit
+better than one long one, and the backward pass, started from the forward pass's last pose
+with the hand it calibrated, needs fewer still. The benchmark's takes at 320x240, 90
+frames, forward at 32 against both ways (mean mm / % frames under 20 mm): at 16 + 16, 3
+tracker seeds, the 12 mismatched hands 3.09 / 96.7 -> 2.49 / 99.9 (the worst take 73.3 ->
+97.8 %), the 4 matched 2.45 / 99.6 -> 2.22 / 100, median 30 -> 38 ms a frame (at 32 + 32
+~60 ms). Backward at 12, 10, 8 iterations (mismatched 6, 6, 3 seeds; matched 3, 6, 3):
+mismatched 2.58 / 99.9, 2.58 / 99.9, 2.55 / 99.9, matched 2.33 / 99.7, 2.38 / 99.9,
+2.42 / 100, no take under 97.8 %: the same within the seeds' spread, and 16 + 8 costs less
+than the forward pass alone at 32. A shorter forward pass is what fails: at 14 + 14 the
+fast takes' forward pass kept losing the hand (more than half their frames re-initialised
+on one seed), at 12 + 12 more often still.
 
 The backward pass uses the forward pass's calibrated hand (`Tracker.calibrated_model`)
 with calibration off, so both passes' parameters describe the same hand and average
@@ -54,28 +59,43 @@ class _Reversed:
             yield replace(frame, index=j)
 
 
+BACKWARD_SHARE = 0.5        # the backward pass's iterations per frame, of the forward pass's
+
+
 def per_pass_settings(settings: TrackerSettings | None = None) -> TrackerSettings:
-    """The settings of each pass of a take solved both ways: `settings` (default: the
-    tracker's) with its iterations per frame split between the two passes (rounded up)."""
+    """The forward pass's settings of a take solved both ways: `settings` (default: the
+    tracker's) with half its iterations per frame (rounded up); the backward pass's follow
+    from them (`backward_settings`)."""
     settings = settings or TrackerSettings()
     return replace(settings, iterations=max(1, (settings.iterations + 1) // 2))
 
 
+def backward_settings(forward: TrackerSettings) -> TrackerSettings:
+    """The backward pass's settings: the forward pass's with calibration off (its hand is
+    the forward pass's calibrated one) and BACKWARD_SHARE of its iterations (rounded up)."""
+    return replace(forward, calibrate_frames=0,
+                   iterations=max(1, int(np.ceil(BACKWARD_SHARE * forward.iterations - 1e-9))))
+
+
 def track_take_both_ways(take, model, settings: TrackerSettings | None = None, **kw) -> list[FrameResult]:
-    """Both passes over a `Take` and their per-frame mean (see `run_both_ways`), each pass
-    with half of `settings`' iterations per frame (`per_pass_settings`)."""
+    """Both passes over a `Take` and their per-frame mean (see `run_both_ways`): forward
+    with half of `settings`' iterations per frame (`per_pass_settings`), backward with
+    fewer (`backward_settings`)."""
     return run_both_ways(Tracker(model, take.intrinsics, per_pass_settings(settings)), take, **kw)
 
 
-def run_both_ways(forward: Tracker, take, *, progress=None, should_stop=None) -> list[FrameResult]:
+def run_both_ways(forward: Tracker, take, *, progress=None, should_stop=None, init_keypoints=None,
+                  init_frame: int = 0) -> list[FrameResult]:
     """`forward` (made for the take's intrinsics; with `per_pass_settings` for the usual
-    budget) through the `Take`, a second tracker back from its last pose with the same
-    settings, and the per-frame mean (list of FrameResult in take order; `seconds` and
+    budget) through the `Take`, a second tracker back from its last pose (`backward_tracker`),
+    and the per-frame mean (list of FrameResult in take order; `seconds` and
     `iterations` are the two passes' sums; `forward` holds the calibration afterwards).
     `progress(i, 2n, result)` counts both passes' frames; `should_stop()` ends early: a stop
-    in the backward pass keeps the forward results of the frames it did not reach."""
+    in the backward pass keeps the forward results of the frames it did not reach.
+    `init_keypoints (21,3)` m at `init_frame`: the forward pass starts there (`run_tracker`)."""
     n = len(take)
-    ahead = list(run_tracker(forward, take, should_stop=should_stop,
+    ahead = list(run_tracker(forward, take, should_stop=should_stop, init_keypoints=init_keypoints,
+                             init_frame=init_frame,
                              progress=None if progress is None else (lambda i, _, r: progress(i, 2 * n, r))))
     if len(ahead) < n:
         return ahead
@@ -94,9 +114,9 @@ CLEARLY_WORSE = 1.3    # a pass whose rms residual is this many times the other'
 
 
 def backward_tracker(forward: Tracker, ahead: list[FrameResult], intrinsics) -> Tracker:
-    """The tracker of the backward pass: `forward`'s calibrated hand, calibration off,
+    """The tracker of the backward pass: `forward`'s calibrated hand, `backward_settings`,
     started at the last pose the forward pass did not lose (else from the depth alone)."""
-    backward = Tracker(forward.calibrated_model(), intrinsics, replace(forward.settings, calibrate_frames=0))
+    backward = Tracker(forward.calibrated_model(), intrinsics, backward_settings(forward.settings))
     start = next((r.params for r in reversed(ahead) if not r.lost), None)
     if start is not None:
         backward.start(init_params=start)

@@ -67,7 +67,7 @@ def test_solve_operator_headless_stores_every_frame(scene, ext, synth_take):
     assert list(res["frames"]) == list(range(1, FRAMES + 1))
     assert res["params"].shape == (FRAMES, 26) and res["keypoints"].shape == (FRAMES, 21, 3)
     assert res["take_name"] == "grasp_take"
-    assert "solved 6 frames" in scene.smd_handcap.solve_status
+    assert "solved 6 frames both ways" in scene.smd_handcap.solve_status     # the default
 
 
 def test_solve_both_ways_keeps_the_mean_of_two_passes(scene, ext, synth_take):
@@ -92,8 +92,9 @@ def test_solve_both_ways_keeps_the_mean_of_two_passes(scene, ext, synth_take):
     assert both["params"].shape == (FRAMES, 26)
     assert np.abs(both["params"][:, 6:] - ahead[:, 6:]).max() > 1e-6
     assert "both ways" in job.summary() and len(forward.done) == FRAMES
-    # each pass half the frame's iterations, the caller's settings as they were
-    assert job.tracker.settings.iterations == job._back.settings.iterations == 5
+    # the forward pass half the frame's iterations, the backward pass fewer (two_pass.py),
+    # the caller's settings as they were
+    assert job.tracker.settings.iterations == 5 and job._back.settings.iterations == 3
     assert settings.iterations == 10 and forward.tracker.settings.iterations == 10
     stopped = solve.SolveJob(bpy.context, 'AUTO', settings=settings, both_ways=True)
     for _ in range(FRAMES + 2):
@@ -184,12 +185,21 @@ def test_wheel_path_with_a_rig_file_posed_in_front_of_the_camera(ext, scene, syn
     assert got["rig_actions"] == ["posed"]
 
 
-def test_cli_handler_both_ways(ext, synth_take, tmp_path):
-    # last in this module: its bake leaves an action named after the take in the session
+def test_cli_handler_forward_or_both_ways(ext, synth_take, tmp_path, capsys):
+    # last in this module: its bakes leave actions named after the take in the session.
+    # Both ways is the default (the old flag still says so); --forward solves forward only
     cli = import_module(ext.__name__ + ".operators.cli")
-    out = tmp_path / "both.npz"
-    assert cli.execute(["track", str(synth_take), "--npz", str(out), "--both-ways",
-                        "--iterations", "8", "--quiet"]) == 0
-    with np.load(out) as z:
-        assert z["params"].shape == (FRAMES, 26)
+    solved = {}
+    for flag in ("--both-ways", "--forward"):
+        out = tmp_path / f"{flag[2:]}.npz"
+        assert cli.execute(["track", str(synth_take), "--npz", str(out), flag,
+                            "--iterations", "8", "--quiet"]) == 0
+        with np.load(out) as z:
+            assert z["params"].shape == (FRAMES, 26)
+            solved[flag] = z["params"].copy()
+    assert np.abs(solved["--both-ways"] - solved["--forward"]).max() > 1e-6
+    capsys.readouterr()
+    assert cli.execute(["track", str(synth_take), "--npz", str(tmp_path / "x.npz"),
+                        "--forward", "--both-ways"]) == 1
+    assert "choose one" in capsys.readouterr().err
 

@@ -15,6 +15,7 @@ from smd_handcap.metrics import score
 
 ROOT = Path(__file__).resolve().parents[1]
 FRAMES = 5
+BOTH_WAYS_FROM_TRUTH_MM = 5.0       # solved both ways from the true first pose (measured 1.1-1.5)
 KEYS = {"keypoints": (FRAMES, 21, 3), "params": (FRAMES, 26), "lost": (FRAMES,),
         "seconds": (FRAMES,), "iterations": (FRAMES,), "residual_mm": (FRAMES,),
         "scale": (FRAMES,), "errors": (FRAMES,), "frames": (FRAMES,), "param_names": (26,)}
@@ -100,7 +101,7 @@ def test_score_prints_the_numbers(tracked, take, capsys):
 
 
 def test_track_prints_progress_and_summary(take, tmp_path, capsys):
-    assert main(["track", str(take), "--out", str(tmp_path / "r.npz"), "--deterministic",
+    assert main(["track", str(take), "--out", str(tmp_path / "r.npz"), "--deterministic", "--forward",
                  "--iterations", "5", "--seed", "3", "--digit-lengths", "0"]) == 0
     cap = capsys.readouterr()
     assert re.search(rf"tracked {FRAMES} frames, lost \d+, median \d+ ms per frame, [\d.]+ fps",
@@ -128,7 +129,7 @@ def test_init_keypoints_from_ground_truth(take, tmp_path):
         init = _init_file(tmp_path / f"init{frame}.json", frame, gt[frame])
         out = tmp_path / f"r{frame}{optimiser}.npz"
         assert main(["track", str(take), "--out", str(out), "--init-keypoints", str(init),
-                     "--optimiser", optimiser, "--quiet"]) == 0
+                     "--optimiser", optimiser, "--forward", "--quiet"]) == 0
         with np.load(out) as z:
             meta = json.loads(str(z["meta"]))
             err = np.linalg.norm(z["keypoints"][frame] - gt[frame], axis=-1).mean()
@@ -235,9 +236,9 @@ def test_save_hand_then_track_with_it(take, tmp_path, capsys):
     _one_line_error(capsys, "--save-hand", "same file")
 
 
-def test_track_both_ways(take, tmp_path, capsys):
+def test_track_solves_both_ways_by_default(take, tmp_path, capsys):
     out = tmp_path / "both.npz"
-    assert main(["track", str(take), "--out", str(out), "--both-ways", "--iterations", "5"]) == 0
+    assert main(["track", str(take), "--out", str(out), "--iterations", "5"]) == 0
     cap = capsys.readouterr()
     assert f"frame (both ways) {2 * FRAMES}/{2 * FRAMES}" in cap.err
     assert re.search(rf"tracked {FRAMES} frames", cap.out), cap.out
@@ -245,13 +246,39 @@ def test_track_both_ways(take, tmp_path, capsys):
         assert z["keypoints"].shape == (FRAMES, 21, 3)
         meta = json.loads(str(z["meta"]))
         assert meta["both_ways"] is True
-        assert meta["settings"]["iterations"] == 5 and meta["iterations_per_pass"] == 3
+        assert meta["settings"]["iterations"] == 5
+        assert meta["iterations_per_pass"] == {"forward": 3, "backward": 2}
         solved = z["iterations"][1:-1]            # not the passes' first frames (their starts)
-        assert solved.max() <= 2 * 3, solved      # each pass half the frame's iterations
+        assert solved.max() <= 3 + 2, solved      # the passes share the frame's iterations
+    # the old flag still works and is the same thing; with --forward it is a clear error
+    assert main(["track", str(take), "--out", str(out), "--both-ways", "--quiet"]) == 0
+    assert main(["track", str(take), "--out", str(out), "--both-ways", "--forward"]) == 1
+    _one_line_error(capsys, "--forward", "--both-ways")
+
+
+def test_track_both_ways_from_init_keypoints(take, tmp_path):
     with np.load(take / "gt.npz") as z:
-        init = _init_file(tmp_path / "init.json", 0, z["keypoints"][0])
-    assert main(["track", str(take), "--out", str(out), "--both-ways", "--init-keypoints", str(init)]) == 1
-    _one_line_error(capsys, "--both-ways", "init-keypoints")
+        gt = z["keypoints"]
+    init = _init_file(tmp_path / "init.json", 0, gt[0])
+    out = tmp_path / "both_init.npz"
+    assert main(["track", str(take), "--out", str(out), "--init-keypoints", str(init), "--quiet"]) == 0
+    with np.load(out) as z:
+        meta = json.loads(str(z["meta"]))
+        err = np.linalg.norm(z["keypoints"] - gt, axis=-1).mean(-1) * 1000      # (F,) mm
+    assert meta["both_ways"] is True and meta["init_frame"] == 0
+    print("both ways from the true first pose, mean keypoint error per frame, mm:", err.round(1))
+    assert err.max() < BOTH_WAYS_FROM_TRUTH_MM, err
+
+
+def test_track_forward_only(take, tmp_path, capsys):
+    out = tmp_path / "forward.npz"
+    assert main(["track", str(take), "--out", str(out), "--forward", "--iterations", "5"]) == 0
+    cap = capsys.readouterr()
+    assert f"frame {FRAMES}/{FRAMES}" in cap.err and "both ways" not in cap.err
+    with np.load(out) as z:
+        meta = json.loads(str(z["meta"]))
+        assert meta["both_ways"] is False and "iterations_per_pass" not in meta
+        assert z["iterations"][1:].max() <= 5
 
 
 @pytest.mark.parametrize("argv", [["track"], ["track", "T"], ["nope"], [],

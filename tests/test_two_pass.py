@@ -9,8 +9,8 @@ from smd_handcap.default_hand import default_hand
 from smd_handcap.settings import FrameResult
 from smd_handcap.take import Take
 from smd_handcap.tracker import Tracker, TrackerSettings
-from smd_handcap.two_pass import (_Reversed, combine, mean_pose, per_pass_settings, run_both_ways,
-                                  track_take_both_ways)
+from smd_handcap.two_pass import (_Reversed, backward_settings, combine, mean_pose, per_pass_settings,
+                                  run_both_ways, track_take_both_ways)
 
 FRAMES = 8
 
@@ -98,12 +98,16 @@ def test_a_stop_in_the_backward_pass_keeps_the_forward_frames(take, alone):
     assert any(np.abs(r.params - a.params).max() > 1e-6 for r, a in zip(res[FRAMES - 3:], alone[FRAMES - 3:]))
 
 
-def test_each_pass_gets_half_the_iterations(take):
+def test_the_passes_share_the_frames_iterations(take):
     assert per_pass_settings(TrackerSettings(iterations=32)).iterations == 16
     assert per_pass_settings(TrackerSettings(iterations=7)).iterations == 4       # rounded up
     assert per_pass_settings(TrackerSettings(iterations=1)).iterations == 1
+    assert backward_settings(TrackerSettings(iterations=16)).iterations == 8
+    assert backward_settings(TrackerSettings(iterations=3)).iterations == 2       # rounded up
+    assert backward_settings(TrackerSettings(iterations=1)).iterations == 1
+    assert backward_settings(TrackerSettings(calibrate_frames=10)).calibrate_frames == 0
     settings = TrackerSettings(iterations=12, calibrate_frames=0, doubt_frames=0)
     assert per_pass_settings(settings).calibrate_frames == 0 and settings.iterations == 12
     res = track_take_both_ways(take, default_hand(), settings)
     solved = [r.iterations for r in res[1:-1]]   # the passes' first frames are their starts
-    assert max(solved) <= 12 and min(solved) >= 2, solved
+    assert max(solved) <= 6 + 3 and min(solved) >= 2, solved
