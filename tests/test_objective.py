@@ -306,3 +306,46 @@ def test_a_thumb_out_of_sight_is_held_where_it_was_last_seen(frame, monkeypatch)
     monkeypatch.setattr(objective, "THUMB_HOLD_SEEN", 0.0)           # in sight: not held
     held.update_visibility(q)
     assert not held.hold_weight.any()
+
+
+def test_rows_made_by_a_visibility_pass_are_the_evaluations_own(frame):
+    """A pass at SMD's iterate makes that pose's Jacobian rows (`ahead`), and the next
+    evaluation there reuses them, full or with lagged finger blocks: its value, gradient and
+    Gauss-Newton product are exactly those it computes itself; rows made for another pose
+    are not used."""
+    model = frame[0]
+    reuse, p = make_problem(frame, jacobian_every=2, data_points=20, collision=30.0)
+    own, _ = make_problem(frame, jacobian_every=2, data_points=20, collision=30.0)
+    q, r = p.copy(), p.copy()
+    q[dofs.PARAM_INDEX["index_pip_flex"]] += 0.2
+    r[dofs.PARAM_INDEX["palm_rz"]] += 0.05
+    v = np.linspace(-1e-3, 1e-3, 26)
+    for x in (p, q, r):            # the first evaluation full, then lagged, then full again
+        reuse.update_visibility(x, ahead=True)
+        assert reuse._rows_ahead is not None and reuse._rows_ahead[0] is x
+        own.update_visibility(x)
+        reuse.resample(1)
+        own.idx = reuse.idx
+        a, b = reuse.evaluate(x, v), own.evaluate(x, v)
+        assert reuse._rows_ahead is None                 # used up
+        assert a[0] == b[0] and np.array_equal(a[1], b[1]) and np.array_equal(a[2], b[2])
+    reuse.update_visibility(p, ahead=True)
+    other = p.copy()
+    other[0] += 0.01
+    assert reuse._take_rows_ahead(other) is None
+    assert reuse._take_rows_ahead(p) is None            # taken (and dropped) by the miss
+    reuse.update_visibility(q, ahead=True)
+    reuse.model = model.scaled(1.0, {"index": 1.05})      # another hand: not its rows
+    assert reuse._take_rows_ahead(q) is None
+
+
+def test_skinning_is_reused_only_at_its_own_pose(frame):
+    prob, p = make_problem(frame, data_points=20)
+    idx = np.flatnonzero(prob.update_visibility(p))
+    prob.gauss_newton_system(p, idx, with_matrix=False)
+    known = prob.skinning_at(p.copy())
+    assert known is prob._skinned[1]
+    np.testing.assert_array_equal(known, kinematics.skinning_matrices(prob.model, p))
+    q = p.copy()
+    q[3] += 0.1
+    np.testing.assert_array_equal(prob.skinning_at(q), kinematics.skinning_matrices(prob.model, q))

@@ -454,3 +454,23 @@ def test_a_fists_thumb_stays_curled_when_started_there():
         tracker.start(init_params=p)
         errors.append(np.rad2deg(tracker.track(depth).params[ip] - p[ip]))
     assert abs(np.mean(errors)) < 10.0
+
+
+def test_components_touching_keeps_the_seeded_components_of_their_size():
+    """Components of the (bridged) mask that hold a seed pixel and have at least min_pixels:
+    one and a few (a compare each), and many (a lookup table) alike."""
+    mask = np.zeros((40, 60), dtype=bool)
+    blobs = [(slice(2, 8), slice(2, 8)), (slice(2, 8), slice(20, 26)), (slice(2, 4), slice(40, 42)),
+             (slice(20, 30), slice(2, 12)), (slice(20, 30), slice(20, 30)), (slice(20, 30), slice(40, 50))]
+    for b in blobs:
+        mask[b] = True
+    centre = [((b[1].start + b[1].stop - 1) / 2, (b[0].start + b[0].stop - 1) / 2) for b in blobs]
+    for chosen in ([0], [0, 1, 2], [0, 1, 2, 3, 4, 5]):
+        out = segment.components_touching(mask, np.array([centre[i] for i in chosen]), min_pixels=30)
+        expect = np.zeros_like(mask)
+        for i in chosen:
+            if mask[blobs[i]].sum() >= 30:               # blob 2 (4 px) is too small
+                expect[blobs[i]] = True
+        np.testing.assert_array_equal(out, expect)
+    none = segment.components_touching(mask, np.array([[59.0, 39.0]]))      # a background seed
+    assert not none.any()
