@@ -27,6 +27,7 @@ class JobError(Exception):
 
 
 def make_parser(prog: str) -> argparse.ArgumentParser:
+    from ..smd_handcap.cli import add_pass_arguments        # the core `track`'s own, as it has them
     p = argparse.ArgumentParser(prog=prog, description=DESCRIPTION)
     p.add_argument("take", metavar="TAKE", help="take folder (intrinsics.json + depth/*.png)")
     p.add_argument("--rig", metavar="FILE.blend",
@@ -44,12 +45,7 @@ def make_parser(prog: str) -> argparse.ArgumentParser:
                         "(default: pose with --rig, auto without)")
     p.add_argument("--frames", metavar="A-B", help="take frames to solve (0-based, inclusive)")
     p.add_argument("--iterations", type=int, help="optimiser iterations per frame")
-    p.add_argument("--forward", action="store_true",
-                   help="solve forward only, each frame from the ones before it; by default a take "
-                        "is solved both ways: forward, then backward from the last frame, keeping "
-                        "the mean (more accurate where the depth shows a joint poorly, about the "
-                        "same time)")
-    p.add_argument("--both-ways", action="store_true", help=argparse.SUPPRESS)   # the default
+    add_pass_arguments(p)                      # --forward (both ways is the default)
     p.add_argument("--no-smooth", action="store_true", help="bake the raw motion, unfiltered")
     p.add_argument("--action", metavar="NAME", help="name of the baked action (default: the take's)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")

@@ -56,6 +56,17 @@ def _float_in(lo: float, lo_open: bool):
     return parse
 
 
+def add_pass_arguments(parser: argparse.ArgumentParser) -> None:
+    """--forward (the forward pass alone) and --both-ways (the default, kept for scripts that
+    ask for it), for this `track` and the Blender side's (operators/headless.py)."""
+    parser.add_argument("--forward", action="store_true",
+                        help="solve forward only, each frame from the ones before it (as a live "
+                             "capture would be); by default a take is solved both ways: forward, "
+                             "then backward from its last pose, the two averaged (more accurate "
+                             "where the depth shows a joint poorly, about the same time)")
+    parser.add_argument("--both-ways", action="store_true", help=argparse.SUPPRESS)   # the default
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .synth import MOTIONS
     p = argparse.ArgumentParser(
@@ -85,12 +96,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--save-hand", metavar="HAND.npz",
                    help="write the calibrated hand (the model resized by the voted size and digit "
                         "lengths), for --model --size-frames 0 on other takes of the same person")
-    t.add_argument("--forward", action="store_true",
-                   help="solve forward only, each frame from the ones before it (as a live capture "
-                        "would be); by default a take is solved both ways: forward, then backward "
-                        "from its last pose, the two averaged (more accurate where the depth shows "
-                        "a joint poorly, about the same time)")
-    t.add_argument("--both-ways", action="store_true", help=argparse.SUPPRESS)   # the default
+    add_pass_arguments(t)
     t.add_argument("--side", choices=("right", "left"),
                    help="hand side of the built-in model (default right; must match --model)")
     t.add_argument("--model", metavar="MODEL.npz", help="a saved HandModel instead of the built-in hand")
