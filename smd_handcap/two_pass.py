@@ -19,7 +19,7 @@ frames, forward at 32 against both ways (mean mm / % frames under 20 mm): at 16 
 tracker seeds, the 12 mismatched hands 3.09 / 96.7 -> 2.49 / 99.9 (the worst take 73.3 ->
 97.8 %), the 4 matched 2.45 / 99.6 -> 2.22 / 100, median 30 -> 38 ms a frame (at 32 + 32
 ~60 ms). Backward at 12, 10, 8 iterations (mismatched 6, 6, 3 seeds; matched 3, 6, 3):
-mismatched 2.58 / 99.9, 2.58 / 99.9, 2.55 / 99.9, matched 2.33 / 99.7, 2.38 / 99.9,
+mismatched 2.58 / 99.9, 2.57 / 99.9, 2.55 / 99.9, matched 2.33 / 99.7, 2.38 / 99.9,
 2.42 / 100, no take under 97.8 %: the same within the seeds' spread, and 16 + 8 costs less
 than the forward pass alone at 32. A shorter forward pass is what fails: at 14 + 14 the
 fast takes' forward pass kept losing the hand (more than half their frames re-initialised
@@ -32,6 +32,7 @@ directly: joint angles and palm translation as numbers, the palm rotation as rot
 """
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -74,7 +75,7 @@ def backward_settings(forward: TrackerSettings) -> TrackerSettings:
     """The backward pass's settings: the forward pass's with calibration off (its hand is
     the forward pass's calibrated one) and BACKWARD_SHARE of its iterations (rounded up)."""
     return replace(forward, calibrate_frames=0,
-                   iterations=max(1, int(np.ceil(BACKWARD_SHARE * forward.iterations - 1e-9))))
+                   iterations=max(1, math.ceil(BACKWARD_SHARE * forward.iterations)))
 
 
 def track_take_both_ways(take, model, settings: TrackerSettings | None = None, **kw) -> list[FrameResult]:
