@@ -20,7 +20,7 @@ tracker seeds, the 12 mismatched hands 3.09 / 96.7 -> 2.49 / 99.9 (the worst tak
 97.8 %), the 4 matched 2.45 / 99.6 -> 2.22 / 100, median 30 -> 38 ms a frame (at 32 + 32
 ~60 ms). Backward at 12, 10, 8 iterations (mismatched 6, 6, 3 seeds; matched 3, 6, 3):
 mismatched 2.58 / 99.9, 2.57 / 99.9, 2.55 / 99.9, matched 2.33 / 99.7, 2.38 / 99.9,
-2.42 / 100, no take under 97.8 %: the same within the seeds' spread, and 16 + 8 costs less
+2.42 / 100, no run under 96.7 %: the same within the seeds' spread, and 16 + 8 costs less
 than the forward pass alone at 32. A shorter forward pass is what fails: at 14 + 14 the
 fast takes' forward pass kept losing the hand (more than half their frames re-initialised
 on one seed), at 12 + 12 more often still.
