@@ -158,7 +158,7 @@ class SolveJob:
         self.frames = list(range(lo, hi + 1))
         self.offset = pg.frame_start
         settings = settings or preferences.tracker_settings(context)
-        if both_ways:        # each pass half the iterations (core two_pass.py)
+        if both_ways:        # forward at half the iterations, backward fewer (core two_pass.py)
             from ..smd_handcap.two_pass import per_pass_settings
             settings = per_pass_settings(settings)
         self.tracker = Tracker(self.model, self.take.intrinsics, settings)
