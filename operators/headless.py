@@ -56,8 +56,6 @@ def _outputs_ok(args) -> None:
     outs = ([args.save] if args.save else []) + list(args.export) + ([args.npz] if args.npz else [])
     if not outs:
         raise JobError("nothing to write: give --save OUT.blend and/or --export OUT.fbx|.bvh|.glb")
-    if args.forward and args.both_ways:
-        raise JobError("--forward and --both-ways: choose one (both ways is the default)")
     from .export import FORMATS
     if args.save and not args.save.lower().endswith(".blend"):
         raise JobError(f"--save {args.save}: must end in .blend")
@@ -141,6 +139,8 @@ def job(args, log) -> dict:
     from ..smd_handcap.take import TakeError
 
     _outputs_ok(args)
+    if args.forward and args.both_ways:
+        raise JobError("--forward and --both-ways: choose one (both ways is the default)")
     t_start = time.perf_counter()
     if args.rig:
         res = bpy.ops.wm.open_mainfile(filepath=str(Path(args.rig).resolve()), load_ui=False)

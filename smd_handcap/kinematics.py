@@ -385,10 +385,14 @@ def skinning_from_rows(rows: np.ndarray) -> np.ndarray:
     return rows[:3].reshape(3, -1, 4).transpose(1, 0, 2)
 
 
+JOINT_ROWS = 3 * (1 + 6)    # jacobian_rows: the joint parameters' blocks start here (after the
+                            #   skinning rows and the 6 palm parameters')
+
+
 def jacobian_rows(model: HandModel, params: np.ndarray, finger_rows: np.ndarray | None = None) -> np.ndarray:
     """(81,4B) rows for packed points: 0..2 skin them (eq. 1), then 3 rows per parameter
     (see `skin_packed_jacobian_t`). `finger_rows`: earlier rows whose joint-parameter
-    blocks (rows 21..80) are reused instead of recomputed (the tracker's lagged Jacobian,
+    blocks (rows JOINT_ROWS..80) are reused instead of recomputed (the tracker's lagged Jacobian,
     DepthProblem.jacobian_every); the skinning and the palm rows are always this pose's."""
     pl = plan(model)
     b = pl.n_bones

@@ -110,7 +110,6 @@ _CROSSING_ROWS = _crossing_rows()
 _CROSSING_LEFT, _CROSSING_RIGHT = np.argmax(_CROSSING_ROWS, 1), np.argmin(_CROSSING_ROWS, 1)
 CROSSING_SLACK = np.deg2rad(3.0)      # rad: fingers may overlap this much before it costs
 _THUMB = dofs.digit_params("thumb")
-_FINGER_ROWS = 3 * (1 + 6)   # jacobian_rows: the joint parameters' blocks start here (after skinning, palm)
 THUMB_HOLD_SEEN = 0.2     # the thumb is out of sight below this share of its points visible
                           #   (a straight thumb seen from the back of the hand: ~0.27)
 def residuals(obs: Observation, x: np.ndarray, edge_px: float = 0.0, occlusion=None):
@@ -252,7 +251,7 @@ class DepthProblem:
                 rows = kinematics.jacobian_rows(self.model, p, self._full_rows)   # lagged fingers
             else:                       # the same rows: this pose's, the fingers' blocks lagged
                 rows = ahead
-                rows[_FINGER_ROWS:] = self._full_rows[_FINGER_ROWS:]
+                rows[kinematics.JOINT_ROWS:] = self._full_rows[kinematics.JOINT_ROWS:]
         else:
             rows = self._full_rows = ahead if ahead is not None else kinematics.jacobian_rows(self.model, p)
         self._last_rows = rows                          # the visibility pass reuses its skinning
