@@ -1,0 +1,79 @@
+"""Golden tracking: a few takes x tracker seeds solved as the CLI and the Blender solve do,
+their params, keypoints and lost flags compared to the bit with what was recorded before the
+structure refactor (tests/golden/tracking.npz). A change that means to move results records
+them anew (`python -m tests.test_golden`) and says why in its commit."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from smd_handcap import synth
+from smd_handcap.default_hand import default_hand
+from smd_handcap.take import Take
+from smd_handcap.tracker import TrackerSettings, track_take
+from smd_handcap.two_pass import track_take_both_ways
+
+GOLDEN = Path(__file__).parent / "golden" / "tracking.npz"
+FRAMES = 20
+
+# name: (motion, synth kwargs, tracker seed, both ways, start from the true first pose)
+CASES = {
+    "grasp_s0": ("grasp", {}, 0, True, False),
+    "grasp_s1": ("grasp", {}, 1, True, False),
+    "behind_0.9": ("behind", {"hand_scale": 0.9}, 0, True, False),
+    "tap_1.1_forward": ("tap", {"hand_scale": 1.1, "digit_scale": {"index": 1.06, "little": 0.94}}, 2,
+                        False, False),
+    "fast_init_keypoints": ("fast", {}, 0, True, True),
+}
+
+
+def solve_case(root: Path, name: str) -> dict:
+    motion, kw, seed, both, start = CASES[name]
+    out = root / name
+    synth.synth_take(out, motion, frames=FRAMES, width=320, height=240, seed=7, **kw)
+    take = Take.open(out)
+    settings = TrackerSettings(seed=seed)
+    init = {}
+    if start:
+        init = {"init_keypoints": np.load(out / "gt.npz")["keypoints"][0]}
+    if both:
+        results = track_take_both_ways(take, default_hand(), settings, **init)
+    else:
+        results = list(track_take(take, default_hand(), settings, **init))
+    return {"params": np.stack([r.params for r in results]),
+            "keypoints": np.stack([r.keypoints for r in results]),
+            "lost": np.array([r.lost for r in results])}
+
+
+@pytest.fixture(scope="module")
+def golden():
+    if not GOLDEN.exists():
+        pytest.fail(f"{GOLDEN} missing: record it with `python -m tests.test_golden`")
+    return np.load(GOLDEN)
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_tracking_is_identical_to_the_recorded_results(name, golden, tmp_path):
+    got = solve_case(tmp_path, name)
+    for key, value in got.items():
+        want = golden[f"{name}/{key}"]
+        assert value.shape == want.shape, key
+        assert np.array_equal(value, want), (
+            f"{name} {key}: max diff {np.nanmax(np.abs(value.astype(float) - want.astype(float)))}")
+
+
+def record() -> None:
+    import tempfile
+    arrays = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in sorted(CASES):
+            for key, value in solve_case(Path(tmp), name).items():
+                arrays[f"{name}/{key}"] = value
+            print(name, "lost", int(arrays[f"{name}/lost"].sum()))
+    GOLDEN.parent.mkdir(exist_ok=True)
+    np.savez_compressed(GOLDEN, **arrays)
+    print("->", GOLDEN)
+
+
+if __name__ == "__main__":
+    record()
