@@ -25,7 +25,8 @@ os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="smd_han
 def bench_bake(ext, frames: int = 1000) -> float:
     import bpy
     import numpy as np
-    from smd_handcap import dofs
+
+    from smd_handcap.model import dofs
     from tests import blender_env
 
     blender_env.fresh_scene()

@@ -14,8 +14,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from smd_handcap.camera import Intrinsics  # noqa: E402
-from smd_handcap.raster import render_depth  # noqa: E402
+from smd_handcap.depth.camera import Intrinsics  # noqa: E402
+from smd_handcap.synth.raster import render_depth  # noqa: E402
 
 
 def ellipsoid(centre, radii, n_lat, n_lon):

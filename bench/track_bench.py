@@ -22,11 +22,12 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from smd_handcap import dofs, synth  # noqa: E402
-from smd_handcap.default_hand import default_hand  # noqa: E402
-from smd_handcap.take import Take  # noqa: E402
-from smd_handcap.tracker import Tracker, TrackerSettings, run_tracker, track_take  # noqa: E402
-from smd_handcap.two_pass import backward_settings, per_pass_settings, track_take_both_ways  # noqa: E402
+from smd_handcap import synth
+from smd_handcap.io.take import Take  # noqa: E402
+from smd_handcap.model import dofs  # noqa: E402
+from smd_handcap.model.default_hand import default_hand  # noqa: E402
+from smd_handcap.track.tracker import Tracker, TrackerSettings, run_tracker, track_take  # noqa: E402
+from smd_handcap.track.two_pass import backward_settings, per_pass_settings, track_take_both_ways  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1] / "build" / "bench"
 
@@ -74,7 +75,8 @@ def run(path: Path, settings: TrackerSettings | None = None, frames: int | None 
     }
 
 
-HEADER = f"{'take':34s} {'ms/f':>6s} {'p90':>6s} {'avg':>6s} {'iter':>5s} {'mean':>6s} {'med':>6s} {'tips':>6s} {'<20mm':>6s} {'lost':>4s} {'scale':>5s}"
+HEADER = (f"{'take':34s} {'ms/f':>6s} {'p90':>6s} {'avg':>6s} {'iter':>5s} {'mean':>6s} {'med':>6s} "
+          f"{'tips':>6s} {'<20mm':>6s} {'lost':>4s} {'scale':>5s}")
 
 
 def row(name, m):
@@ -196,7 +198,8 @@ def baselines(frames: int):
         finish = s.polish_steps if name.endswith("+polish") else 0
         m = run(path, replace(s, calibrate_frames=0, polish_steps=finish), frames)
         base = base or m["ms"]
-        print(f"{name:12s} {m['ms']:8.1f} {m['ms'] / base:6.2f} {m['mean']:8.1f} {m['under20']:6.1f} {m['lost']:5d}", flush=True)
+        print(f"{name:12s} {m['ms']:8.1f} {m['ms'] / base:6.2f} {m['mean']:8.1f} {m['under20']:6.1f} "
+              f"{m['lost']:5d}", flush=True)
 
 
 def memory(frames: int):

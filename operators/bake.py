@@ -26,7 +26,7 @@ import bpy
 import numpy as np
 from bpy.props import BoolProperty, StringProperty
 
-from ..smd_handcap import dofs, kinematics
+from ..smd_handcap.model import dofs, kinematics
 
 CHANNELS = (("location", 3), ("rotation_quaternion", 4), ("scale", 3))
 
@@ -172,10 +172,10 @@ def pose_channels(armature_obj, model, params: np.ndarray, camera_world=None,
 # ---- smoothing ------------------------------------------------------------------------------
 
 def smooth_params(params: np.ndarray, lost=None, strength: float = 1.0, fps: float | None = None):
-    """The core adaptive filter when it exists (`smd_handcap.filter.adaptive_filter`), blended
+    """The core adaptive filter when it exists (`smd_handcap.track.filter.adaptive_filter`), blended
     with the raw motion by `strength`; returns (params, used_filter: bool)."""
     try:
-        from ..smd_handcap.filter import adaptive_filter
+        from ..smd_handcap.track.filter import adaptive_filter
     except ImportError:
         return np.asarray(params, float), False
     params = np.asarray(params, float)

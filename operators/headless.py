@@ -27,7 +27,7 @@ class JobError(Exception):
 
 
 def make_parser(prog: str) -> argparse.ArgumentParser:
-    from ..smd_handcap.cli import add_pass_arguments        # the core `track`'s own, as it has them
+    from ..smd_handcap.cli import add_pass_arguments  # the core `track`'s own, as it has them
     p = argparse.ArgumentParser(prog=prog, description=DESCRIPTION)
     p.add_argument("take", metavar="TAKE", help="take folder (intrinsics.json + depth/*.png)")
     p.add_argument("--rig", metavar="FILE.blend",
@@ -131,12 +131,12 @@ def _save_blend(path: Path) -> None:
 
 def job(args, log) -> dict:
     """Run the job for parsed `args`; returns a summary dict. Raises JobError."""
+    from ..smd_handcap.io.take import TakeError
     from . import preferences
     from .bake import bake_action
     from .export import ExportError, export_rig
     from .solve import SolveError, get_result, model_for_rig, result_to_npz, solve_all
     from .take_import import import_take
-    from ..smd_handcap.take import TakeError
 
     _outputs_ok(args)
     if args.forward and args.both_ways:

@@ -10,7 +10,7 @@ import dataclasses
 import bpy
 from bpy.props import BoolProperty, FloatProperty, IntProperty
 
-from ..smd_handcap.settings import TrackerSettings
+from ..smd_handcap.track.settings import TrackerSettings
 
 ADDON = __package__.rpartition(".")[0]      # the extension's root package
 CORE = TrackerSettings()                    # the defaults come from the core, never restated
@@ -30,7 +30,8 @@ class SMDHAND_AddonPreferences(bpy.types.AddonPreferences):
         description="Optimiser iterations spent on each frame")
     mu: FloatProperty(
         name="Meta Step (μ)", default=CORE.mu, min=0.0, soft_max=1.0, precision=3,
-        description="SMD meta step size μ, normalised per parameter (Bray et al. 2005 use about 0.09; 0.03 tracks best in the benchmark)")
+        description="SMD meta step size μ, normalised per parameter (Bray et al. 2005 use about 0.09; "
+                    "0.03 tracks best in the benchmark)")
     lam: FloatProperty(
         name="Decay (λ)", default=CORE.lam, min=0.0, max=1.0, precision=3,
         description="SMD decay λ of the gain vector, 0 to 1 (paper: close to 1)")

@@ -11,7 +11,7 @@ from __future__ import annotations
 import bpy
 from bpy.props import CollectionProperty, EnumProperty, PointerProperty, StringProperty
 
-from ..smd_handcap.dofs import MODEL_BONES
+from ..smd_handcap.model.dofs import MODEL_BONES
 from . import rig_build, rig_mapping, rig_read
 from .rig_mapping import MappingError
 from .rig_read import auto_map, read_rig
@@ -116,7 +116,7 @@ class SMDHAND_OT_add_builtin_hand(bpy.types.Operator):
                        default="RIGHT")
 
     def execute(self, context):
-        from ..smd_handcap.default_hand import default_hand
+        from ..smd_handcap.model.default_hand import default_hand
         side = self.side.lower()
         if context.mode != "OBJECT" and context.object is not None:
             bpy.ops.object.mode_set(mode="OBJECT")

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..smd_handcap.hand_model import HandModel
+from ..smd_handcap.model.hand_model import HandModel
 
 
 def build_hand(model: HandModel, name: str = "Hand", collection=None, location=(0.0, 0.0, 0.0)):

@@ -40,8 +40,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..smd_handcap import dofs
-from ..smd_handcap.dofs import DIGITS, MODEL_BONES
+from ..smd_handcap.model import dofs
+from ..smd_handcap.model.dofs import DIGITS, MODEL_BONES
 
 
 class MappingError(ValueError):

@@ -32,8 +32,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..smd_handcap import dofs, hand_model
-from ..smd_handcap.dofs import DIGITS, MODEL_BONES
+from ..smd_handcap.model import dofs, hand_model
+from ..smd_handcap.model.dofs import DIGITS, MODEL_BONES
 from . import rig_mapping
 from .rig_mapping import MappingError, RigBone
 

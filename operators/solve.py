@@ -16,15 +16,14 @@ as numpy arrays; `result_to_npz` writes the core's .npz layout.
 """
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
 import bpy
 import numpy as np
-from bpy.props import BoolProperty, EnumProperty, IntProperty
+from bpy.props import BoolProperty, EnumProperty
 
-from ..smd_handcap import dofs
+from ..smd_handcap.model import dofs
 
 RESULT_PROP = "smd_handcap_result"
 
@@ -92,8 +91,8 @@ def get_result(arm) -> dict | None:
 
 
 def result_to_npz(res: dict, path) -> Path:
-    """Write a stored result as the core's result .npz (smd_handcap.results), atomically."""
-    from ..smd_handcap.results import save_result
+    """Write a stored result as the core's result .npz (smd_handcap.io.results), atomically."""
+    from ..smd_handcap.io.results import save_result
     return save_result(
         Path(path), keypoints=res["keypoints"], params=res["params"], lost=res["lost"],
         seconds=res["seconds"], residual_mm=res["residual_mm"], scale=res["hand_scale"],
@@ -106,7 +105,6 @@ def result_to_npz(res: dict, path) -> Path:
 
 def rig_keypoints_camera(arm, model, camera_world) -> np.ndarray:
     """(21,3) keypoints of the rig's current pose in OpenCV camera space, metres."""
-    from mathutils import Vector
     source = model.source_bones or {b: b for b in model.bone_names}
     to_cam = np.linalg.inv(camera_world) @ np.array(arm.matrix_world)
     pts = []
@@ -121,11 +119,11 @@ class SolveJob:
 
     def __init__(self, context, init_mode: str = 'POSE', frame_start=None, frame_end=None,
                  settings=None, log=None, both_ways: bool = False):
-        from ..smd_handcap.take import TakeError
+        from ..smd_handcap.io.take import TakeError
         from . import preferences
         from .take_import import camera_to_world, open_take
         try:
-            from ..smd_handcap.tracker import Tracker
+            from ..smd_handcap.track.tracker import Tracker
         except ImportError as exc:
             raise SolveError(f"the tracker is not available ({exc})") from None
         scene = context.scene
@@ -159,7 +157,7 @@ class SolveJob:
         self.offset = pg.frame_start
         settings = settings or preferences.tracker_settings(context)
         if both_ways:        # forward at half the iterations, backward fewer (core two_pass.py)
-            from ..smd_handcap.two_pass import per_pass_settings
+            from ..smd_handcap.track.two_pass import per_pass_settings
             settings = per_pass_settings(settings)
         self.tracker = Tracker(self.model, self.take.intrinsics, settings)
         self.log = log
@@ -196,7 +194,7 @@ class SolveJob:
         return self.steps_done >= self.total
 
     def _read(self, frame):
-        from ..smd_handcap.take import FrameError
+        from ..smd_handcap.io.take import FrameError
         try:
             return self.take.read(frame - self.offset), None
         except FrameError as exc:
@@ -227,7 +225,7 @@ class SolveJob:
         """One frame of the backward pass (a tracker with the forward pass's calibrated hand,
         from its last good pose, through the frames in reverse); the frame's solved values
         become the two passes' combination (two_pass.combine), the forward result is kept."""
-        from ..smd_handcap.two_pass import backward_tracker, combine
+        from ..smd_handcap.track.two_pass import backward_tracker, combine
         if self._back is None:
             self._back = backward_tracker(self.tracker, self._ahead, self.take.intrinsics)
         i = len(self.frames) - 1 - len(self._behind)

@@ -21,12 +21,11 @@ from pathlib import Path
 import bpy
 import numpy as np
 from bpy.app.handlers import persistent
-from bpy.props import (BoolProperty, EnumProperty, FloatProperty, IntProperty,
-                       PointerProperty, StringProperty)
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
 from bpy_extras.io_utils import ImportHelper
 from mathutils import Matrix
 
-from ..smd_handcap.take import Take, TakeError, FrameError
+from ..smd_handcap.io.take import FrameError, Take, TakeError
 
 PROP_TAKE = "smd_handcap_take"            # custom property: take folder (absolute path)
 PROP_START = "smd_handcap_frame_start"    # custom property: scene frame of take frame 0

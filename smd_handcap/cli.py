@@ -209,8 +209,8 @@ class Progress:
 # ----- commands ----------------------------------------------------------------------------
 
 def _load_model(args):
-    from .default_hand import default_hand
-    from .hand_model import HandModel, ModelError
+    from .model.default_hand import default_hand
+    from .model.hand_model import HandModel, ModelError
     if args.model is None:
         return default_hand(args.side or "right"), f"built-in {args.side or 'right'} hand"
     path = Path(args.model)
@@ -236,12 +236,12 @@ def _check_out(path: Path) -> None:
 
 
 def cmd_track(args) -> int:
-    from .results import ResultWriter
-    from .take import Take
+    from .io.results import ResultWriter
+    from .io.take import Take
 
     take = Take.open(args.take)
-    from .tracker import Tracker, TrackerSettings, run_tracker   # after the take: bad takes fail fast
-    from .two_pass import backward_settings, per_pass_settings, run_both_ways
+    from .track.tracker import Tracker, TrackerSettings, run_tracker  # after the take: bad takes fail fast
+    from .track.two_pass import backward_settings, per_pass_settings, run_both_ways
     model, model_name = _load_model(args)
     init_frame, init_kp = 0, None
     if args.init_keypoints:
@@ -305,9 +305,9 @@ def cmd_track(args) -> int:
 
 
 def cmd_synth(args) -> int:
-    from . import dofs
-    from .sensor import SensorModel
+    from .model import dofs
     from .synth import synth_take
+    from .synth.sensor import SensorModel
 
     digit_scale = None
     if args.perturb_fingers > 0:
@@ -335,8 +335,8 @@ def cmd_synth(args) -> int:
 
 
 def cmd_score(args) -> int:
-    from .metrics import format_score, score
-    from .results import load_result
+    from .eval.metrics import format_score, score
+    from .io.results import load_result
 
     take = Path(args.take)
     if not take.is_dir():
@@ -371,14 +371,14 @@ COMMANDS = {"track": cmd_track, "synth": cmd_synth, "score": cmd_score}
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
-    from .camera import IntrinsicsError
-    from .hand_model import ModelError
-    from .results import ResultError
-    from .take import FrameError, TakeError
+    from .depth.camera import IntrinsicsError
+    from .io.results import ResultError
+    from .io.take import FrameError, TakeError
+    from .model.hand_model import ModelError
 
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "bake":
-        from . import bpy_bridge          # lazy: bpy only for this command
+        from . import bpy_bridge  # lazy: bpy only for this command
         return bpy_bridge.run_bake(argv[1:], prog=f"{PROG} bake")
     try:
         args = build_parser().parse_args(argv)

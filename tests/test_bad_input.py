@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from smd_handcap.cli import main
-from smd_handcap.results import load_result
+from smd_handcap.io.results import load_result
 from smd_handcap.synth import synth_take
 
 FRAMES = 6

@@ -25,7 +25,7 @@ def rig(scene, ext):
 
 
 def _params(n, seed=0):
-    from smd_handcap import dofs
+    from smd_handcap.model import dofs
     rng = np.random.default_rng(seed)
     lo = np.where(np.isfinite(dofs.LOWER), dofs.LOWER, -1.0)
     hi = np.where(np.isfinite(dofs.UPPER), dofs.UPPER, 1.0)
@@ -41,7 +41,8 @@ def _camera_world(ext, cam):
 
 def test_evaluated_pose_reproduces_params(ext, rig):
     import bpy
-    from smd_handcap import kinematics
+
+    from smd_handcap.model import kinematics
     bake = import_module(ext.__name__ + ".operators.bake")
     arm, cam, model = rig
     params = _params(6)
@@ -62,7 +63,8 @@ def test_evaluated_pose_reproduces_params(ext, rig):
 
 def test_hand_scale_scales_the_rig_about_the_wrist(ext, rig):
     import bpy
-    from smd_handcap import kinematics
+
+    from smd_handcap.model import kinematics
     bake = import_module(ext.__name__ + ".operators.bake")
     arm, cam, model = rig
     params = _params(2, seed=3)
@@ -79,7 +81,6 @@ def test_hand_scale_scales_the_rig_about_the_wrist(ext, rig):
 
 
 def test_layered_action_with_slot_and_channelbag(ext, rig):
-    import bpy
     bake = import_module(ext.__name__ + ".operators.bake")
     arm, cam, model = rig
     action = bake.bake_action(arm, model, _params(4), [1, 2, 3, 4], "take", camera_world=cam)
@@ -153,7 +154,7 @@ def test_bake_operator_uses_the_stored_result_and_is_undoable(ext, rig):
 
 
 def test_smoothing_uses_the_core_adaptive_filter(ext, rig):
-    from smd_handcap.filter import adaptive_filter
+    from smd_handcap.track.filter import adaptive_filter
     bake = import_module(ext.__name__ + ".operators.bake")
     arm, cam, model = rig
     rng = np.random.default_rng(2)
@@ -178,7 +179,8 @@ def test_bake_onto_a_third_party_rig_moves_its_joints_with_the_model(ext, scene,
     """The WebXR glTF hand (bones without parents, frames re-aimed by the reader): after the
     bake, every mapped rig bone's head sits where the model's bone head is at those params."""
     import bpy
-    from smd_handcap import dofs, kinematics
+
+    from smd_handcap.model import dofs, kinematics
     from tests.test_blender_rig import GLTF_DIR, _gltf
     if not GLTF_DIR.exists():
         pytest.skip("WebXR hand assets not available")

@@ -76,7 +76,7 @@ def test_solve_both_ways_keeps_the_mean_of_two_passes(scene, ext, synth_take):
     while going back keeps every frame."""
     import bpy
     solve = import_module(ext.__name__ + ".operators.solve")
-    from smd_handcap.tracker import TrackerSettings
+    from smd_handcap.track.tracker import TrackerSettings
     assert bpy.ops.smd_handcap.import_take(directory=str(synth_take)) == {"FINISHED"}
     arm = blender_env.builtin_hand()
     settings = TrackerSettings(iterations=10)
@@ -148,7 +148,7 @@ def test_cli_unknown_subcommand_and_no_outputs(ext, synth_take, capsys):
 
 def test_wheel_path_bake_subprocess(synth_take, tmp_path):
     """python -m smd_handcap bake TAKE ... (the core CLI delegating to bpy_bridge.run_bake)."""
-    from smd_handcap.results import load_result
+    from smd_handcap.io.results import load_result
     blend, npz = tmp_path / "wheel.blend", tmp_path / "wheel.npz"
     env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "res"), PYTHONPATH=str(ROOT))
     cmd = [sys.executable, "-m", "smd_handcap", "bake"]

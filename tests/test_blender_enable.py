@@ -7,10 +7,11 @@ def test_extension_enables_from_checkout(ext):
 def test_preferences_start_from_the_core_defaults(ext):
     """The add-on's preferences restate no tuned value: a fresh install solves with the
     core's TrackerSettings (it once solved with 40 iterations while the core had moved to 38)."""
-    import bpy
     import dataclasses
+
+    import bpy
     prefs = bpy.context.preferences.addons[ext.__name__].preferences
-    core = ext.smd_handcap.settings.TrackerSettings()
+    core = ext.smd_handcap.track.settings.TrackerSettings()
     settings = ext.operators.preferences.tracker_settings(bpy.context)
     for field in ("points_per_phalanx", "palm_points", "iterations", "stochastic", "seed",
                   "calibrate_digits"):

@@ -72,7 +72,7 @@ def test_manifest_lists_no_numpy_and_a_wheel_per_platform():
 def test_zip_holds_the_addon_and_wheels_but_no_tests(built_zip):
     names = zipfile.ZipFile(built_zip).namelist()
     assert "__init__.py" in names and "blender_manifest.toml" in names
-    assert "operators/solve.py" in names and "smd_handcap/take.py" in names
+    assert "operators/solve.py" in names and "smd_handcap/io/take.py" in names
     for banned in ("tests/", "bench/", "tools/", ".git", ".venv/", "build/"):
         assert not any(n.startswith(banned) for n in names), banned
     wheels = [n for n in names if n.startswith("wheels/")]

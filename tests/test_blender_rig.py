@@ -19,13 +19,13 @@ DIGITS = ("thumb",) + FINGERS
 # ---- helpers ------------------------------------------------------------------------------
 
 def _core(ext, name):
-    """A core module (smd_handcap.<name>) as loaded inside the extension package."""
+    """A core module (smd_handcap.<name>, e.g. "model.dofs") as loaded inside the extension package."""
     import importlib
     return importlib.import_module(f"{ext.__name__}.smd_handcap.{name}")
 
 
 def _default_hand(ext, side):
-    return _core(ext, "default_hand").default_hand(side)
+    return _core(ext, "model.default_hand").default_hand(side)
 
 
 def _datablock_counts():
@@ -103,7 +103,7 @@ def _gltf(side):
 @pytest.mark.parametrize("side", ["right", "left"])
 def test_builtin_hand_round_trip(ext, scene, side):
     rig = ext.operators.rig
-    default_hand = _core(ext, "default_hand").default_hand
+    default_hand = _core(ext, "model.default_hand").default_hand
     assert bpy.ops.smd_handcap.add_builtin_hand(side=side.upper()) == {"FINISHED"}
     arm = bpy.context.object
     assert arm.type == "ARMATURE"
@@ -247,7 +247,7 @@ def _mixamo_rig(ext, side="right", cm=True):
     hand's joints; in centimetres with object scale 0.01 like an FBX import."""
     ref = _default_hand(ext, side)
     kp = ref.keypoint_rest
-    names = _core(ext, "dofs").KEYPOINT_NAMES
+    names = _core(ext, "model.dofs").KEYPOINT_NAMES
     u = 100.0 if cm else 1.0
     S = "Right" if side == "right" else "Left"
     arm_data = bpy.data.armatures.new("Armature")
@@ -263,7 +263,6 @@ def _mixamo_rig(ext, side="right", cm=True):
     fore.head, fore.tail = tuple(np.array(p("wrist")) - np.array([0, 25.0 * u / 100, 0])), p("wrist")
     hand = eb.new(f"mixamorig:{S}Hand")
     hand.head, hand.tail, hand.parent = p("wrist"), p("middle_mcp"), fore
-    truth = {}
     for d in DIGITS:
         joints = ("cmc", "mcp", "ip", "tip") if d == "thumb" else ("mcp", "pip", "dip", "tip")
         mname = {"little": "Pinky"}.get(d, d.capitalize())
@@ -347,9 +346,9 @@ def test_gltf_webxr_hand(ext, scene, side):
         child_or_tip = model.bone_rest[i, :3, 3] + model.bone_rest[i, :3, 1] * model.bone_length[i]
         assert np.isfinite(child_or_tip).all()
     # a fingertip vertex is weighted to the distal bone
-    tip = model.keypoint_rest[_core(ext, "dofs").KEYPOINT_NAMES.index("index_tip")]
+    tip = model.keypoint_rest[_core(ext, "model.dofs").KEYPOINT_NAMES.index("index_tip")]
     nearest = np.argmin(np.linalg.norm(model.vertices - tip, axis=1))
-    assert np.argmax(dense[nearest]) == _core(ext, "dofs").BONE_INDEX["index3"]
+    assert np.argmax(dense[nearest]) == _core(ext, "model.dofs").BONE_INDEX["index3"]
 
 
 @pytest.mark.skipif(not GLTF_DIR.exists(), reason="WebXR hand assets not available")
@@ -401,7 +400,7 @@ def test_draw_mapping_runs(ext, scene):
     rig.draw_mapping(_Layout(log), bpy.context)
     searches = [c for c in log if c[0] == "prop_search"]
     assert len(searches) == 16
-    assert [c[2]["text"] for c in searches] == list(_core(ext, "dofs").MODEL_BONES)
+    assert [c[2]["text"] for c in searches] == list(_core(ext, "model.dofs").MODEL_BONES)
     assert any(c[0] == "operator" and c[1][0] == "smd_handcap.auto_map" for c in log)
 
 

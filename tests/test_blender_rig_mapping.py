@@ -17,7 +17,7 @@ def rm(ext):
 
 @pytest.fixture()
 def kp(ext):
-    dh = importlib.import_module(f"{ext.__name__}.smd_handcap.default_hand")
+    dh = importlib.import_module(f"{ext.__name__}.smd_handcap.model.default_hand")
     return dh.default_hand("right").keypoint_rest
 
 
@@ -105,7 +105,9 @@ def test_conventions_map(rm, kp, convention, name_of, kw):
 
 
 def test_deform_bones_preferred_over_controls(rm, kp):
-    name_of = lambda d, k: "DEF-hand.R" if d == "palm" else f"DEF-{'thumb' if d == 'thumb' else 'f_' + ('pinky' if d == 'little' else d)}.0{k}.R"  # noqa: E731
+    def name_of(d, k):
+        finger = 'thumb' if d == 'thumb' else 'f_' + ('pinky' if d == 'little' else d)
+        return "DEF-hand.R" if d == "palm" else f"DEF-{finger}.0{k}.R"
     bones = _rig(rm, kp, name_of)
     controls = [rm.RigBone(b.name[4:], None, b.head, b.tail, deform=False) for b in bones]
     mch = [rm.RigBone("MCH-" + b.name[4:], None, b.head, b.tail, deform=False) for b in bones]

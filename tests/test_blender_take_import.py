@@ -70,8 +70,9 @@ def test_preview_follows_the_timeline(scene, take):
 
 
 def test_frame_handler_registered_once(ext):
-    import bpy
     from importlib import import_module
+
+    import bpy
     mod = import_module(ext.__name__ + ".operators.take_import")
     hits = [h for h in bpy.app.handlers.frame_change_post if h is mod._on_frame_change]
     assert len(hits) == 1
@@ -87,8 +88,9 @@ def test_bad_take_gives_clear_error_and_adds_nothing(scene, tmp_path):
 
 
 def test_import_is_undoable_and_in_the_import_menu(ext):
-    import bpy
     from importlib import import_module
+
+    import bpy
     mod = import_module(ext.__name__ + ".operators.take_import")
     assert "UNDO" in mod.SMDHAND_OT_import_take.bl_options
     assert "directory" in bpy.ops.smd_handcap.import_take.get_rna_type().properties

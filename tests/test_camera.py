@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from smd_handcap.camera import JSON_KEYS, Intrinsics, IntrinsicsError
+from smd_handcap.depth.camera import JSON_KEYS, Intrinsics, IntrinsicsError
 
 
 def test_default_is_plausible_60_degree_camera():

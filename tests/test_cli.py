@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from smd_handcap import dofs
 from smd_handcap.cli import main
-from smd_handcap.metrics import score
+from smd_handcap.eval.metrics import score
+from smd_handcap.model import dofs
 
 ROOT = Path(__file__).resolve().parents[1]
 FRAMES = 5
@@ -197,7 +197,7 @@ def test_expected_failures_exit_1_with_one_line(take, tracked, tmp_path, capsys)
 
 
 def test_saved_model_and_side_check(take, tmp_path, capsys):
-    from smd_handcap.default_hand import default_hand
+    from smd_handcap.model.default_hand import default_hand
     model = tmp_path / "hand.npz"
     default_hand("right").save(model)
     assert main(["track", str(take), "--out", str(tmp_path / "r.npz"), "--model", str(model),
@@ -212,7 +212,7 @@ def test_saved_model_and_side_check(take, tmp_path, capsys):
 def test_save_hand_then_track_with_it(take, tmp_path, capsys):
     """--save-hand writes the calibrated hand; --model it --size-frames 0 tracks with it as
     it is (no votes: every frame's scale is 1); one file for both is refused."""
-    from smd_handcap.hand_model import HandModel
+    from smd_handcap.model.hand_model import HandModel
     hand, out = tmp_path / "actor.npz", tmp_path / "r.npz"
     assert main(["track", str(take), "--out", str(out), "--save-hand", str(hand),
                  "--iterations", "5"]) == 0
@@ -222,7 +222,7 @@ def test_save_hand_then_track_with_it(take, tmp_path, capsys):
     with np.load(out) as z:
         scale = float(z["scale"][-1])
     assert abs(float(said.group(1)) - scale) < 5e-4
-    from smd_handcap.default_hand import default_hand
+    from smd_handcap.model.default_hand import default_hand
     base = default_hand("right")
     span = lambda m: np.linalg.norm(m.keypoint_rest[dofs.KEYPOINT_NAMES.index("middle_mcp")] - m.wrist)  # noqa: E731
     assert span(saved) == pytest.approx(scale * span(base), rel=1e-9)    # the palm is not stretched

@@ -1,9 +1,10 @@
 """collision.py: the thumb-sphere / capsule penetrations against a direct computation."""
 import numpy as np
 
-from smd_handcap import dofs, kinematics, synth
-from smd_handcap.collision import capsules_of, _point_segment_distance
-from smd_handcap.default_hand import default_hand
+from smd_handcap import synth
+from smd_handcap.model import dofs, kinematics
+from smd_handcap.model.collision import _point_segment_distance, capsules_of
+from smd_handcap.model.default_hand import default_hand
 
 
 def test_penetration_matches_point_segment_distances():

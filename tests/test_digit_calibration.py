@@ -2,13 +2,14 @@
 import numpy as np
 import pytest
 
-from smd_handcap import dofs, kinematics, synth
-from smd_handcap.calibration import refine_digits
-from smd_handcap.camera import Intrinsics
-from smd_handcap.default_hand import default_hand
-from smd_handcap.hand_model import stretch_digit_points
-from smd_handcap.sampling import make_pool, posed_pool
-from smd_handcap.tracker import Tracker, TrackerSettings
+from smd_handcap import synth
+from smd_handcap.depth.camera import Intrinsics
+from smd_handcap.fit.calibration import refine_digits
+from smd_handcap.fit.sampling import make_pool, posed_pool
+from smd_handcap.model import dofs, kinematics
+from smd_handcap.model.default_hand import default_hand
+from smd_handcap.model.hand_model import stretch_digit_points
+from smd_handcap.track.tracker import Tracker, TrackerSettings
 
 LONG_INDEX = {"thumb": 1.0, "index": 1.1, "middle": 1.0, "ring": 1.0, "little": 0.92}
 
@@ -23,7 +24,8 @@ def test_posing_matrix_is_the_dense_packing(model):
     stretched pools), holds exactly the dense `_pack` rows; the stretched model shares the
     base's dense skin weights (read-only) and the stretched pool its digit shares."""
     import scipy.sparse
-    from smd_handcap.sampling import _pack
+
+    from smd_handcap.fit.sampling import _pack
     pool = make_pool(model, per_part=40)
     for p in (pool, pool.stretched(model, LONG_INDEX)):
         dense = np.concatenate([_pack(p.rest, p.weights, 1.0), _pack(p.normals, p.weights, 0.0),
@@ -99,7 +101,7 @@ def test_refine_digits_lengthens_a_long_and_shortens_a_short_finger(model):
 
 
 def test_tracker_votes_digit_lengths_once_the_size_is_known(model, tmp_path):
-    from smd_handcap.take import Take
+    from smd_handcap.io.take import Take
     # 6 vote frames: with 4, a digit's third vote (it needs 3) came and went with tracking changes
     synth.synth_take(tmp_path, "tap", frames=10, width=320, height=240, seed=1, digit_scale=LONG_INDEX)
     take = Take.open(tmp_path)
@@ -129,8 +131,8 @@ def test_tracker_votes_digit_lengths_once_the_size_is_known(model, tmp_path):
 
 
 def test_a_hand_seen_from_the_back_does_not_vote(model, tmp_path):
-    from smd_handcap import init
-    from smd_handcap.take import Take
+    from smd_handcap.io.take import Take
+    from smd_handcap.track import init
     synth.synth_take(tmp_path, "behind", frames=6, width=320, height=240, seed=1)
     take = Take.open(tmp_path)
     tracker = Tracker(model, take.intrinsics, TrackerSettings(calibrate_frames=2, calibrate_digits=3))

@@ -1,9 +1,9 @@
-"""Tests for the §5.4 animation clean-up filter (smd_handcap.filter)."""
+"""Tests for the §5.4 animation clean-up filter (smd_handcap.track.filter)."""
 import numpy as np
 import pytest
 
-from smd_handcap import dofs
-from smd_handcap.filter import adaptive_filter, filter_quaternions, noise_sigma
+from smd_handcap.model import dofs
+from smd_handcap.track.filter import adaptive_filter, filter_quaternions, noise_sigma
 
 F = 300
 FPS = 30.0

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from smd_handcap import synth
-from smd_handcap.default_hand import default_hand
-from smd_handcap.take import Take
-from smd_handcap.tracker import TrackerSettings, track_take
-from smd_handcap.two_pass import track_take_both_ways
+from smd_handcap.io.take import Take
+from smd_handcap.model.default_hand import default_hand
+from smd_handcap.track.tracker import TrackerSettings, track_take
+from smd_handcap.track.two_pass import track_take_both_ways
 
 GOLDEN = Path(__file__).parent / "golden" / "tracking.npz"
 FRAMES = 20

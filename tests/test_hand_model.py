@@ -1,10 +1,11 @@
 import numpy as np
 import pytest
 
-from smd_handcap import dofs, kinematics as K
-from smd_handcap.default_hand import default_hand
-from smd_handcap.hand_model import HandModel, ModelError
-from smd_handcap.surface_nets import signed_volume
+from smd_handcap.model import dofs
+from smd_handcap.model import kinematics as K
+from smd_handcap.model.default_hand import default_hand
+from smd_handcap.model.hand_model import HandModel, ModelError
+from smd_handcap.model.surface_nets import signed_volume
 
 
 @pytest.fixture(scope="module", params=["right", "left"])

@@ -4,8 +4,8 @@ import re
 import numpy as np
 import pytest
 
-from smd_handcap import dofs
-from smd_handcap.metrics import format_score, keypoint_errors, score
+from smd_handcap.eval.metrics import format_score, keypoint_errors, score
+from smd_handcap.model import dofs
 
 
 def _gt(frames=5, seed=0):

@@ -3,12 +3,13 @@ real rendered frame, the paper's background rule, and the robust/data terms' swi
 import numpy as np
 import pytest
 
-from smd_handcap import dofs, kinematics, synth
-from smd_handcap.camera import Intrinsics
-from smd_handcap.default_hand import default_hand
-from smd_handcap.objective import DepthProblem, residuals
-from smd_handcap.observation import make_observation
-from smd_handcap.sampling import Sampler, make_pool
+from smd_handcap import synth
+from smd_handcap.depth.camera import Intrinsics
+from smd_handcap.depth.observation import make_observation
+from smd_handcap.fit.objective import DepthProblem, residuals
+from smd_handcap.fit.sampling import Sampler, make_pool
+from smd_handcap.model import dofs, kinematics
+from smd_handcap.model.default_hand import default_hand
 
 
 @pytest.fixture(scope="module")
@@ -162,7 +163,7 @@ def test_thumb_in_the_palm_costs_and_is_pushed_out(frame):
     """The thumb swung across and pressed into the palm (TM flexed, abduction below the
     palm plane) gets a penetration cost whose gradient, from the linear model of the
     visibility pass, lifts it back out; the true pose has none."""
-    from smd_handcap.collision import capsules_of
+    from smd_handcap.model.collision import capsules_of
     prob, p = make_problem(frame, collision=30.0, data_points=0)
     caps = capsules_of(prob.model)
     assert caps.penetration(kinematics.skinning_matrices(prob.model, p))[0].max() < 0
@@ -181,7 +182,7 @@ def test_thumb_in_the_palm_costs_and_is_pushed_out(frame):
 def test_thumb_through_the_curled_fingers_costs_and_is_pushed_out(frame):
     """A fist whose thumb swings across into the curled fingers (the benchmark's grasp
     motion before it was fixed) is penetration the cost sees on the finger capsules."""
-    from smd_handcap.collision import capsules_of
+    from smd_handcap.model.collision import capsules_of
     prob, p = make_problem(frame, collision=30.0, data_points=0)
     caps = capsules_of(prob.model)
     q = p.copy()
@@ -257,7 +258,7 @@ def test_no_second_visibility_pass_at_the_same_pose(frame):
 def test_a_pass_with_more_pairs_or_another_size_is_not_the_problems_own(frame):
     # calibration and polish.py make their passes at p with 100-300 pairs or another hand
     # size: a solve that starts at p must still get its own 20 pairs at its own size
-    from smd_handcap.calibration import dense_visibility
+    from smd_handcap.fit.calibration import dense_visibility
     prob, p = make_problem(frame, data_points=20)
     dense_visibility(prob, p, pairs=100)
     assert len(prob.corr_idx) == 100
@@ -273,7 +274,7 @@ def test_a_thumb_out_of_sight_is_held_where_it_was_last_seen(frame, monkeypatch)
     """While under THUMB_HOLD_SEEN of the thumb's points are visible, each thumb parameter
     costs ½ w (θ − θ_seen)² (value, gradient, H v, the Gauss-Newton system and its
     diagonal, the batch values); in sight, or with no pose to hold, nothing."""
-    from smd_handcap import objective
+    from smd_handcap.fit import objective
     thumb = dofs.digit_params("thumb")
     w = 3e-3
     held, p = make_problem(frame, data_points=0, hold=w, hold_pose=frame[2].copy())
@@ -297,7 +298,7 @@ def test_a_thumb_out_of_sight_is_held_where_it_was_last_seen(frame, monkeypatch)
     assert hv - hv0 == pytest.approx(w * v)
     assert held.values(q[None])[0] - plain.values(q[None])[0] == pytest.approx(e - e0, rel=1e-9)
     idx = np.flatnonzero(held.sampler.visible)
-    (a, ga, ha), (b, gb, hb) = held.gauss_newton_system(q, idx), plain.gauss_newton_system(q, idx)
+    (a, _, ha), (b, _, hb) = held.gauss_newton_system(q, idx), plain.gauss_newton_system(q, idx)
     assert a - b == pytest.approx(e - e0, rel=1e-9)
     np.testing.assert_allclose(ha - hb, w * np.diag(np.isin(np.arange(26), thumb)), atol=1e-12)
     np.testing.assert_allclose(held.gn_diagonal(q) - plain.gn_diagonal(q),

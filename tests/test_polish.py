@@ -4,8 +4,8 @@ bring a perturbed pose back towards the truth on a rendered frame."""
 import numpy as np
 import pytest
 
-from smd_handcap import dofs, kinematics
-from smd_handcap.polish import polish
+from smd_handcap.fit.polish import polish
+from smd_handcap.model import dofs, kinematics
 from tests.test_objective import frame  # noqa: F401  (the rendered grasp frame, a fixture)
 from tests.test_objective import make_problem as plain_problem
 

@@ -2,9 +2,8 @@
 import numpy as np
 import pytest
 
-from smd_handcap.camera import Intrinsics
-from smd_handcap.raster import (composite, cylinder_mesh, rasterise, render_depth,
-                                render_plane)
+from smd_handcap.depth.camera import Intrinsics
+from smd_handcap.synth.raster import composite, cylinder_mesh, rasterise, render_depth, render_plane
 
 K = Intrinsics.default(80, 60)
 

@@ -4,9 +4,9 @@ import json
 import numpy as np
 import pytest
 
-from smd_handcap import dofs
-from smd_handcap.results import ResultError, ResultWriter, load_result, save_result
-from smd_handcap.tracker import FrameResult
+from smd_handcap.io.results import ResultError, ResultWriter, load_result, save_result
+from smd_handcap.model import dofs
+from smd_handcap.track.tracker import FrameResult
 
 
 def _results(n=4, seed=0):

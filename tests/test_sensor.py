@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from smd_handcap.sensor import SensorModel, edge_masks
+from smd_handcap.synth.sensor import SensorModel, edge_masks
 
 
 def plane(z, shape=(200, 200)):

@@ -3,8 +3,16 @@ import numpy as np
 import pytest
 
 from solver import GD, SMD, LeastSquaresProblem
-from tests.test_solver_problems import (C_VALLEY, X0_VALLEY, Recording, iterations_to,
-                                        linear_ls, noisy_valley, rosenbrock, valley)
+from tests.test_solver_problems import (
+    C_VALLEY,
+    X0_VALLEY,
+    Recording,
+    iterations_to,
+    linear_ls,
+    noisy_valley,
+    rosenbrock,
+    valley,
+)
 
 # Iteration counts to reach |x - x*|_inf < acc, recorded when these tests were written
 # (SMD defaults μ=0.09, λ=1, eta0=1): deterministic valley SMD 26 vs GD 251;

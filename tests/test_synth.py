@@ -3,9 +3,10 @@ ask the tracker for a thumb through the palm or through curled fingers."""
 import numpy as np
 import pytest
 
-from smd_handcap import dofs, kinematics, synth
-from smd_handcap.collision import capsules_of
-from smd_handcap.default_hand import default_hand
+from smd_handcap import synth
+from smd_handcap.model import dofs, kinematics
+from smd_handcap.model.collision import capsules_of
+from smd_handcap.model.default_hand import default_hand
 
 
 def _hands():

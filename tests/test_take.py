@@ -5,8 +5,8 @@ import cv2
 import numpy as np
 import pytest
 
-from smd_handcap.camera import Intrinsics
-from smd_handcap.take import Frame, FrameError, Take, TakeError, quantise, write_frame, write_take
+from smd_handcap.depth.camera import Intrinsics
+from smd_handcap.io.take import Frame, FrameError, Take, TakeError, quantise, write_frame, write_take
 
 K = Intrinsics.default(32, 24)
 

@@ -2,13 +2,16 @@
 import numpy as np
 import pytest
 
-from smd_handcap import dofs, init, kinematics, segment, synth
-from smd_handcap.camera import Intrinsics
-from smd_handcap.default_hand import default_hand
-from smd_handcap.sampling import Sampler, make_pool, posed_pool, visible_points
-from smd_handcap.sensor import SensorModel
-from smd_handcap.take import Take
-from smd_handcap.tracker import Tracker, TrackerSettings, recentred, track_take
+from smd_handcap import synth
+from smd_handcap.depth import segment
+from smd_handcap.depth.camera import Intrinsics
+from smd_handcap.fit.sampling import Sampler, make_pool, posed_pool, visible_points
+from smd_handcap.io.take import Take
+from smd_handcap.model import dofs, kinematics
+from smd_handcap.model.default_hand import default_hand
+from smd_handcap.synth.sensor import SensorModel
+from smd_handcap.track import init
+from smd_handcap.track.tracker import Tracker, TrackerSettings, recentred, track_take
 
 
 @pytest.fixture(scope="module")
@@ -212,7 +215,7 @@ def test_visibility_matches_the_rendered_mesh_for_curled_fingers():
     """Back of the hand to the camera, fingers curled away: the inside of the curl is hidden
     behind the knuckles. Against the z-buffered mesh, few pool points may be called visible
     that are not (the sparse pool alone let them through its gaps)."""
-    from smd_handcap import raster
+    from smd_handcap.synth import raster
     model = default_hand()
     pool = make_pool(model, 60)
     intr = Intrinsics.default(320, 240)
@@ -275,7 +278,7 @@ def _noisy_frame(model, p, intr, size):
 def test_size_cost_is_least_at_the_true_size(size):
     """At the true pose the size cost (both ways, hand pixels to the model's tangent planes)
     is least at the person's hand size, and a vote from the model's own size finds it."""
-    from smd_handcap.calibration import fit_size, size_cost, size_profile
+    from smd_handcap.fit.calibration import fit_size, size_cost, size_profile
     model, intr = default_hand(), Intrinsics.default(320, 240)
     p = synth.motion_params("tap", 1)[0]
     depth = _noisy_frame(model, p, intr, size)
@@ -296,7 +299,7 @@ def test_a_size_vote_from_a_pose_fitted_at_the_model_size(size):
     size cost alone is least near that size (the pose made up for it), so a search at the
     tracked pose voted for the size it started from; the vote, fitting pose and size
     together, finds the person's."""
-    from smd_handcap.calibration import fit_size, size_cost, size_profile
+    from smd_handcap.fit.calibration import fit_size, size_cost, size_profile
     model, intr = default_hand(), Intrinsics.default(320, 240)
     p = synth.motion_params("behind", 90)[3]
     tracker = Tracker(model, intr, TrackerSettings(calibrate_frames=0))

@@ -4,13 +4,21 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from smd_handcap import dofs, kinematics, synth
-from smd_handcap.default_hand import default_hand
-from smd_handcap.settings import FrameResult
-from smd_handcap.take import Take
-from smd_handcap.tracker import Tracker, TrackerSettings
-from smd_handcap.two_pass import (_Reversed, backward_settings, combine, mean_pose, per_pass_settings,
-                                  run_both_ways, track_take_both_ways)
+from smd_handcap import synth
+from smd_handcap.io.take import Take
+from smd_handcap.model import dofs, kinematics
+from smd_handcap.model.default_hand import default_hand
+from smd_handcap.track.settings import FrameResult
+from smd_handcap.track.tracker import Tracker, TrackerSettings
+from smd_handcap.track.two_pass import (
+    _Reversed,
+    backward_settings,
+    combine,
+    mean_pose,
+    per_pass_settings,
+    run_both_ways,
+    track_take_both_ways,
+)
 
 FRAMES = 8
 
@@ -67,7 +75,7 @@ SETTINGS = TrackerSettings(iterations=10, calibrate_frames=0)
 @pytest.fixture(scope="module")
 def alone(take):
     """The forward pass by itself (the tracker is deterministic for a seed)."""
-    from smd_handcap.tracker import run_tracker
+    from smd_handcap.track.tracker import run_tracker
     return list(run_tracker(Tracker(default_hand(), take.intrinsics, SETTINGS), take))
 
 

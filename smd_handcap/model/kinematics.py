@@ -428,7 +428,6 @@ def jacobian_rows(model: HandModel, params: np.ndarray, finger_rows: np.ndarray 
 
 def keypoints_with_jacobian(model: HandModel, params: np.ndarray):
     """Keypoints (21,3) and Jacobian (21,3,26): keypoints are rigid on their bones."""
-    pl = plan(model)
     w = np.zeros((21, model.n_bones))
     w[np.arange(21), model.keypoint_bone] = 1.0
     return skin_points_with_jacobian(model, params, model.keypoint_rest, w)

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from . import dofs, kinematics
-from .camera import Intrinsics
-from .hand_model import HandModel, palm_normal
+from ..depth.camera import Intrinsics
+from ..model import dofs, kinematics
+from ..model.hand_model import HandModel, palm_normal
 
 
 @dataclass(frozen=True)
@@ -71,7 +71,8 @@ def estimate_from_blob(depth: np.ndarray, intr: Intrinsics, hand_length: float) 
     # the palm is the thickest part of the hand's silhouette
     dist = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5)
     cv, cu = np.unravel_index(np.argmax(dist), dist.shape)
-    centre = np.array([(cu - intr.cx) * depth[cv, cu] / intr.fx, (cv - intr.cy) * depth[cv, cu] / intr.fy, depth[cv, cu]])
+    z = depth[cv, cu]
+    centre = np.array([(cu - intr.cx) * z / intr.fx, (cv - intr.cy) * z / intr.fy, z])
     # fingers held together can out-width the palm: also guess the palm centre at fixed
     # shares of a hand length below the far end, on the blob's middle line
     candidates = []

@@ -15,9 +15,9 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse
 
-from . import dofs, kinematics
-from .camera import Intrinsics
-from .hand_model import HandModel, stretch_digit_points
+from ..depth.camera import Intrinsics
+from ..model import dofs, kinematics
+from ..model.hand_model import HandModel, stretch_digit_points
 
 # Visibility (z-buffer of occluder points), at the tracking resolution (<= 320 px wide):
 VIS_CELL = 3                  # px per z-buffer cell (about 5 mm at 0.45 m)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import dofs
+from ..model import dofs
 
 THRESHOLDS_MM = (20, 30, 40)
 

@@ -250,7 +250,8 @@ def keypoints_from_bones(bone_rest: np.ndarray, bone_length: np.ndarray):
         b = dofs.BONE_INDEX[bone_name]
         head = bone_rest[b, :3, 3]
         kb.append(b)
-        kp.append(head if at == "head" else head + bone_rest[b, :3, 1] * bone_length[b] / np.linalg.norm(bone_rest[b, :3, 1]))
+        axis = bone_rest[b, :3, 1]
+        kp.append(head if at == "head" else head + axis * bone_length[b] / np.linalg.norm(axis))
     return np.array(kb), np.array(kp)
 
 

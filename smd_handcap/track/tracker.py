@@ -15,15 +15,17 @@ from dataclasses import replace
 
 import numpy as np
 
-from . import dofs, init, kinematics, segment
-from ._solver import solver
-from .calibration import DIGIT_LIMITS, SCALE_LIMITS, fit_size, keypoint_scale, refine_digits, size_profile
-from .camera import Intrinsics
-from .hand_model import HandModel
-from .objective import THUMB_HOLD_SEEN, DepthProblem
-from .observation import make_observation
-from .polish import polish
-from .sampling import Sampler, make_pool, posed_pool
+from .._solver import solver
+from ..depth import segment
+from ..depth.camera import Intrinsics
+from ..depth.observation import make_observation
+from ..fit.calibration import DIGIT_LIMITS, SCALE_LIMITS, fit_size, keypoint_scale, refine_digits, size_profile
+from ..fit.objective import THUMB_HOLD_SEEN, DepthProblem
+from ..fit.polish import polish
+from ..fit.sampling import Sampler, make_pool, posed_pool
+from ..model import dofs, kinematics
+from ..model.hand_model import HandModel
+from . import init
 from .settings import FrameResult, TrackerSettings
 
 __all__ = ["FrameResult", "Tracker", "TrackerSettings", "run_tracker", "track_take"]

@@ -14,12 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
-from . import dofs, kinematics, raster
-from .camera import Intrinsics
-from .default_hand import default_hand
-from .hand_model import HandModel
+from ..depth.camera import Intrinsics
+from ..io.take import write_frame
+from ..model import dofs, kinematics
+from ..model.default_hand import default_hand
+from ..model.hand_model import HandModel
+from . import raster
 from .sensor import SensorModel
-from .take import write_frame
 
 MOTIONS = ("grasp", "tap", "behind", "fast")
 # bumped whenever a motion changes, so cached takes (bench/) are made anew. 2: the thumb of

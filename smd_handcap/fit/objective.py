@@ -42,11 +42,12 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from . import dofs, kinematics
-from .collision import NEAR, capsules_of
-from .hand_model import HandModel
-from .observation import Observation
+from ..depth.observation import Observation
+from ..model import dofs, kinematics
+from ..model.collision import NEAR, capsules_of
+from ..model.hand_model import HandModel
 from .sampling import Sampler, SurfacePool, posed_pool, visible_points
+
 
 def _prior_rows():
     """(8,26) rows r = θ_f − mean(θ_neighbours) for the MCP and PIP flexion of each long
@@ -123,7 +124,8 @@ def residuals_t(obs: Observation, x: np.ndarray, edge_px: float = 0.0, occlusion
     """`residuals` for points laid out component-major, `x (...,3,N)` m: returns r (...,3,N),
     matched (...,N), n (...,3,N). With `occlusion` m (or (N,) m per point), a point lying more than that
     behind the observed surface is taken as hidden in the data (by a nearer part or object
-    the model's own visibility missed): residual and normal 0, no pull. The inner loop's form: it runs on ~65 points, where a
+    the model's own visibility missed): residual and normal 0, no pull. The inner loop's form: it
+    runs on ~65 points, where a
     NumPy call costs more than its arithmetic, so every step is one plain ufunc or `take`
     on contiguous rows (np.clip, np.sum, np.stack cost several times more)."""
     intr = obs.intr

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import dofs
+from ..model import dofs
 from .calibration import dense_visibility
 from .objective import DepthProblem
 

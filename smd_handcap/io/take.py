@@ -35,7 +35,7 @@ from typing import Iterable, Iterator
 import cv2
 import numpy as np
 
-from .camera import Intrinsics, IntrinsicsError
+from ..depth.camera import Intrinsics, IntrinsicsError
 
 INTRINSICS_FILE = "intrinsics.json"
 DEPTH_DIR = "depth"

@@ -38,7 +38,7 @@ from dataclasses import replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from . import dofs, kinematics
+from ..model import dofs, kinematics
 from .settings import FrameResult, TrackerSettings
 from .tracker import Tracker, run_tracker
 

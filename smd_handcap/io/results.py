@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import dofs
+from ..model import dofs
 
 VERSION = 1
 REQUIRED = ("keypoints", "params", "lost", "seconds")

@@ -46,7 +46,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import correlate1d, minimum_filter1d
 
-from .dofs import LOWER, N_PARAMS, ROTATION, UPPER
+from ..model.dofs import LOWER, N_PARAMS, ROTATION, UPPER
 
 # ICI threshold: a window is rejected when its estimate departs from a smaller window's by
 # more than GAMMA times their noise stds (summed).

@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import dofs, kinematics
-from .hand_model import HandModel
+from ..model import dofs, kinematics
+from ..model.hand_model import HandModel
 from .objective import DepthProblem, residuals
 from .sampling import SurfacePool, posed_pool
 

@@ -8,16 +8,15 @@ with the screen-space barycentrics and inverted per pixel.
 How it stays loop-free: the three edge functions are affine in (u, v), so on each pixel row
 of a triangle the covered pixels form one interval of u. The intervals are solved for all
 (triangle, row) pairs at once, then only covered pixels are enumerated with `np.repeat`, and
-1/z (also affine in screen space) is evaluated per pixel. The z-buffer is a sort of int64 keys (pixel << 32 | float32 bits
-of z): positive floats order like their bit patterns, so the first key of each pixel run is
-the nearest surface.
+1/z (also affine in screen space) is evaluated per pixel. The z-buffer is a sort of int64
+keys (pixel << 32 | float32 bits of z): positive floats order like their bit patterns, so the
+first key of each pixel run is the nearest surface.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from .camera import Intrinsics
-
+from ..depth.camera import Intrinsics
 
 
 def rasterise(vertices_cam, triangles, intrinsics: Intrinsics, *, near: float = 1e-3,
