@@ -2,7 +2,7 @@
 PY := .venv/bin/python
 DEMO := build/demo_take
 
-.PHONY: demo test bench venv clean extension
+.PHONY: demo test test-fast lint bench venv clean extension
 
 venv: .venv/.installed
 
@@ -21,6 +21,13 @@ demo: venv
 
 test: venv
 	$(PY) -m pytest -q tests
+
+# the core's unit tests, no bpy and no whole-take tracking (under a minute)
+test-fast: venv
+	$(PY) -m pytest -q tests -m "not slow and not blender"
+
+lint: venv
+	.venv/bin/ruff check .
 
 bench: venv
 	$(PY) -m bench

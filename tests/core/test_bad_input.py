@@ -11,6 +11,8 @@ from smd_handcap.cli import main
 from smd_handcap.io.results import load_result
 from smd_handcap.synth import synth_take
 
+pytestmark = pytest.mark.slow      # tracks whole takes: left out by `make test-fast`
+
 FRAMES = 6
 BAD = 2          # the frame broken in mid-take cases
 

@@ -13,6 +13,8 @@ from smd_handcap.synth.sensor import SensorModel
 from smd_handcap.track import init
 from smd_handcap.track.tracker import Tracker, TrackerSettings, recentred, track_take
 
+pytestmark = pytest.mark.slow      # tracks whole takes: left out by `make test-fast`
+
 
 @pytest.fixture(scope="module")
 def grasp_take(tmp_path_factory):

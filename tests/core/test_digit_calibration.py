@@ -11,6 +11,8 @@ from smd_handcap.model.default_hand import default_hand
 from smd_handcap.model.hand_model import stretch_digit_points
 from smd_handcap.track.tracker import Tracker, TrackerSettings
 
+pytestmark = pytest.mark.slow      # tracks whole takes: left out by `make test-fast`
+
 LONG_INDEX = {"thumb": 1.0, "index": 1.1, "middle": 1.0, "ring": 1.0, "little": 0.92}
 
 

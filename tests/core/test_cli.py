@@ -13,7 +13,9 @@ from smd_handcap.cli import main
 from smd_handcap.eval.metrics import score
 from smd_handcap.model import dofs
 
-ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.slow      # tracks whole takes: left out by `make test-fast`
+
+ROOT = Path(__file__).resolve().parents[2]
 FRAMES = 5
 BOTH_WAYS_FROM_TRUTH_MM = 5.0       # solved both ways from the true first pose (measured 1.1-1.5)
 KEYS = {"keypoints": (FRAMES, 21, 3), "params": (FRAMES, 26), "lost": (FRAMES,),

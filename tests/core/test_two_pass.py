@@ -20,6 +20,8 @@ from smd_handcap.track.two_pass import (
     track_take_both_ways,
 )
 
+pytestmark = pytest.mark.slow      # tracks whole takes: left out by `make test-fast`
+
 FRAMES = 8
 
 

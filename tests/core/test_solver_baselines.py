@@ -4,7 +4,7 @@ import pytest
 
 import solver
 from solver import APF, BFGS, GD, SMD, Powell, Result, make
-from tests.test_solver_problems import linear_ls, noisy_valley
+from tests.core.solver_problems import linear_ls, noisy_valley
 
 
 def test_bfgs_solves_6d_least_squares():

@@ -1,7 +1,7 @@
 """Golden tracking: a few takes x tracker seeds solved as the CLI and the Blender solve do,
 their params, keypoints and lost flags compared to the bit with what was recorded before the
 structure refactor (tests/golden/tracking.npz). A change that means to move results records
-them anew (`python -m tests.test_golden`) and says why in its commit."""
+them anew (`python -m tests.core.test_golden`) and says why in its commit."""
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +13,9 @@ from smd_handcap.model.default_hand import default_hand
 from smd_handcap.track.tracker import TrackerSettings, track_take
 from smd_handcap.track.two_pass import track_take_both_ways
 
-GOLDEN = Path(__file__).parent / "golden" / "tracking.npz"
+pytestmark = pytest.mark.slow      # tracks whole takes: left out by `make test-fast`
+
+GOLDEN = Path(__file__).resolve().parents[1] / "golden" / "tracking.npz"
 FRAMES = 20
 
 # name: (motion, synth kwargs, tracker seed, both ways, start from the true first pose)
@@ -48,7 +50,7 @@ def solve_case(root: Path, name: str) -> dict:
 @pytest.fixture(scope="module")
 def golden():
     if not GOLDEN.exists():
-        pytest.fail(f"{GOLDEN} missing: record it with `python -m tests.test_golden`")
+        pytest.fail(f"{GOLDEN} missing: record it with `python -m tests.core.test_golden`")
     return np.load(GOLDEN)
 
 

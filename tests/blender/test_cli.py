@@ -14,7 +14,7 @@ import pytest
 
 from tests import blender_env
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 FRAMES = 6
 
 

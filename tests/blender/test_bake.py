@@ -175,16 +175,13 @@ def test_smoothing_uses_the_core_adaptive_filter(ext, rig):
 
 
 @pytest.mark.parametrize("side", ["right", "left"])
-def test_bake_onto_a_third_party_rig_moves_its_joints_with_the_model(ext, scene, side):
+def test_bake_onto_a_third_party_rig_moves_its_joints_with_the_model(ext, scene, webxr_hand, side):
     """The WebXR glTF hand (bones without parents, frames re-aimed by the reader): after the
     bake, every mapped rig bone's head sits where the model's bone head is at those params."""
     import bpy
 
     from smd_handcap.model import dofs, kinematics
-    from tests.test_blender_rig import GLTF_DIR, _gltf
-    if not GLTF_DIR.exists():
-        pytest.skip("WebXR hand assets not available")
-    arm = _gltf(side)
+    arm = webxr_hand(side)
     cam = bpy.data.objects.new("Cam", bpy.data.cameras.new("Cam"))
     scene.collection.objects.link(cam)
     bpy.context.view_layer.update()

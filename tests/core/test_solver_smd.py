@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from solver import GD, SMD, LeastSquaresProblem
-from tests.test_solver_problems import (
+from tests.core.solver_problems import (
     C_VALLEY,
     X0_VALLEY,
     Recording,

@@ -1,17 +1,11 @@
 """Rig <-> model on the real bpy: built-in hand round trip, Rigify / Mixamo / glTF rigs,
 mapping errors, and reading leaving the file untouched."""
-import os
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 bpy = pytest.importorskip("bpy")
 
-# shared/ lies beside the checkout (for sessions and for CI alike)
-GLTF_DIR = Path(__file__).resolve().parents[2] / "shared" / "assets" / "webxr-generic-hand"
-if os.environ.get("CI") and not GLTF_DIR.exists():
-    raise RuntimeError(f"CI must run with shared/ beside the checkout: {GLTF_DIR} is missing")
 FINGERS = ("index", "middle", "ring", "little")
 DIGITS = ("thumb",) + FINGERS
 
@@ -90,12 +84,6 @@ def _activate(obj):
             o.select_set(False)
     obj.select_set(True)
     bpy.context.view_layer.objects.active = obj
-
-
-def _gltf(side):
-    bpy.ops.import_scene.gltf(filepath=str(GLTF_DIR / f"{side}.glb"))
-    arm = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
-    return arm
 
 
 # ---- built-in hand ------------------------------------------------------------------------
@@ -323,11 +311,10 @@ def _gltf_truth(arm):
     return _keypoint_truth(arm, src)
 
 
-@pytest.mark.skipif(not GLTF_DIR.exists(), reason="WebXR hand assets not available")
 @pytest.mark.parametrize("side", ["left", "right"])
-def test_gltf_webxr_hand(ext, scene, side):
+def test_gltf_webxr_hand(ext, scene, webxr_hand, side):
     rig = ext.operators.rig
-    arm = _gltf(side)
+    arm = webxr_hand(side)
     assert all(b.parent is None for b in arm.data.bones)    # flat: chains must be inferred
     mapping = rig.auto_map(arm)
     assert mapping["palm"] == "wrist"
@@ -351,10 +338,9 @@ def test_gltf_webxr_hand(ext, scene, side):
     assert np.argmax(dense[nearest]) == _core(ext, "model.dofs").BONE_INDEX["index3"]
 
 
-@pytest.mark.skipif(not GLTF_DIR.exists(), reason="WebXR hand assets not available")
-def test_reading_leaves_the_file_untouched(ext, scene):
+def test_reading_leaves_the_file_untouched(ext, scene, webxr_hand):
     rig = ext.operators.rig
-    arm = _gltf("right")
+    arm = webxr_hand("right")
     mesh = next(o for o in scene.objects if o.type == "MESH" and o.vertex_groups)
     mesh.modifiers.new("Tri", "TRIANGULATE")        # forces the evaluated path
     mesh.modifiers.move(len(mesh.modifiers) - 1, 0)
@@ -420,9 +406,9 @@ def test_world_scale_is_in_rig_space_rotation_is_not(ext, scene):
     assert np.abs(model.bone_rest[:, :3, :3] - ref.bone_rest[:, :3, :3]).max() < 1e-5
 
 
-def test_use_rig_on_the_mesh_and_edited_mapping(ext, scene):
+def test_use_rig_on_the_mesh_and_edited_mapping(ext, scene, webxr_hand):
     rig = ext.operators.rig
-    arm = _gltf("left")
+    arm = webxr_hand("left")
     mesh = next(o for o in scene.objects if o.type == "MESH" and o.vertex_groups)
     _activate(mesh)                                  # the mesh selected: its armature is used
     assert bpy.ops.smd_handcap.use_rig() == {"FINISHED"}

@@ -3,30 +3,10 @@ real rendered frame, the paper's background rule, and the robust/data terms' swi
 import numpy as np
 import pytest
 
-from smd_handcap import synth
-from smd_handcap.depth.camera import Intrinsics
 from smd_handcap.depth.observation import make_observation
-from smd_handcap.fit.objective import DepthProblem, residuals
-from smd_handcap.fit.sampling import Sampler, make_pool
+from smd_handcap.fit.objective import residuals
 from smd_handcap.model import dofs, kinematics
-from smd_handcap.model.default_hand import default_hand
-
-
-@pytest.fixture(scope="module")
-def frame():
-    model = default_hand()
-    intr = Intrinsics.default(160, 120)
-    p = synth.motion_params("grasp", 1)[0]
-    depth = synth.render_frame(model, p, intr, forearm=False, wall_z=None)
-    return model, intr, p, depth
-
-
-def make_problem(frame, **kw):
-    model, intr, p, depth = frame
-    obs = make_observation(depth, depth > 0, intr)
-    pool = make_pool(model, 40)
-    sampler = Sampler(pool, model.n_bones, seed=1)
-    return DepthProblem(model, pool, sampler, obs, **kw), p
+from tests.core.support import make_problem
 
 
 def test_gradient_is_the_derivative_with_correspondences_held(frame):

@@ -6,8 +6,7 @@ import pytest
 
 from smd_handcap.fit.polish import polish
 from smd_handcap.model import dofs, kinematics
-from tests.test_objective import frame  # noqa: F401  (the rendered grasp frame, a fixture)
-from tests.test_objective import make_problem as plain_problem
+from tests.core.support import make_problem as plain_problem
 
 # every term of the objective on, as the tracker sets them (settings.py)
 ALL_TERMS = dict(robust=0.02, edge_px=1.5, data_points=20, prior=2e-5, synergy=3e-4,
