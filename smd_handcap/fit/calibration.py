@@ -82,10 +82,10 @@ def size_cost(problem: DepthProblem, p: np.ndarray, scale: float) -> float:
     problem.scale = saved
     if len(idx) == 0 or len(problem.corr_idx) == 0:
         return np.inf
-    r, _, _ = residuals(problem.obs, posed[0][idx], problem.edge_px, problem.occlusion_of(idx))
+    r, _, _ = residuals(problem.obs, posed[0][idx], problem.settings.edge_px, problem.occlusion_of(idx))
     gap = np.einsum("ij,ij->i", posed[0][problem.corr_idx] - problem.corr_target, normals)
-    return float(_huber(np.einsum("ij,ij->i", r, r), problem.robust).mean()
-                 + _huber(gap * gap, problem.robust).mean())
+    return float(_huber(np.einsum("ij,ij->i", r, r), problem.settings.robust).mean()
+                 + _huber(gap * gap, problem.settings.robust).mean())
 
 
 def _huber(e2: np.ndarray, robust: float | None) -> np.ndarray:
@@ -108,7 +108,7 @@ def _gauss_newton_step(problem: DepthProblem, pts: np.ndarray, jac: np.ndarray, 
     k = jac.shape[0]
     weight = np.ones(len(idx))
     weight[n_model:] = balance * n_model / max(len(idx) - n_model, 1)
-    r_m, matched, n = residuals(problem.obs, pts[:n_model], problem.edge_px,
+    r_m, matched, n = residuals(problem.obs, pts[:n_model], problem.settings.edge_px,
                                 problem.occlusion_of(idx[:n_model]))
     r = np.concatenate([r_m, pts[n_model:] - problem.corr_target])
     w = problem._robust_weights(r) * weight

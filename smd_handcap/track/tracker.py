@@ -20,9 +20,10 @@ from ..depth import segment
 from ..depth.camera import Intrinsics
 from ..depth.observation import make_observation
 from ..fit.calibration import DIGIT_LIMITS, SCALE_LIMITS, fit_size, keypoint_scale, refine_digits, size_profile
-from ..fit.objective import THUMB_HOLD_SEEN, DepthProblem
+from ..fit.objective import DepthProblem
 from ..fit.polish import polish
 from ..fit.sampling import Sampler, make_pool, posed_pool
+from ..fit.terms.thumb_hold import THUMB_HOLD_SEEN
 from ..model import dofs, kinematics
 from ..model.hand_model import HandModel
 from . import init
@@ -282,13 +283,13 @@ class Tracker:
 
     def _problem(self, obs):
         s = self.settings
-        return DepthProblem(self.model, self.pool, self.sampler, obs, scale=self.scale,
-                            robust=s.robust, visibility_every=s.visibility_every,
-                            edge_px=s.edge_px, data_points=s.data_points, seed=s.seed + self.frame,
-                            prior=s.prior, synergy=s.synergy, occlusion=s.occlusion,
-                            crossing=s.crossing, collision=s.collision,
-                            jacobian_every=s.jacobian_every, hold=s.thumb_hold,
-                            hold_pose=self._thumb_pose)
+        from ..fit.settings import ObjectiveSettings
+        objective = ObjectiveSettings(robust=s.robust, visibility_every=s.visibility_every, edge_px=s.edge_px,
+                                      data_points=s.data_points, prior=s.prior, synergy=s.synergy,
+                                      occlusion=s.occlusion, crossing=s.crossing, collision=s.collision,
+                                      jacobian_every=s.jacobian_every, thumb_hold=s.thumb_hold)
+        return DepthProblem(self.model, self.pool, self.sampler, obs, objective, scale=self.scale,
+                            seed=s.seed + self.frame, hold_pose=self._thumb_pose)
 
     def _convergence(self):
         """Stop rule for a stochastic objective: each step jitters with the sample set, so

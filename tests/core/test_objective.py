@@ -153,7 +153,7 @@ def test_thumb_in_the_palm_costs_and_is_pushed_out(frame):
     pen = caps.penetration(kinematics.skinning_matrices(prob.model, q))[0]
     assert pen.max() > 0.005
     prob, de, dg = collision_excess(frame, q)
-    assert prob._collision is not None
+    assert prob.collision.linear is not None
     hit = np.maximum(pen, 0).ravel()
     assert de == pytest.approx(0.5 * 30.0 * float(hit @ hit), rel=1e-6)
     assert dg[dofs.PARAM_INDEX["thumb_tm_abd"]] < 0             # descent lifts the thumb out
@@ -254,21 +254,21 @@ def test_a_thumb_out_of_sight_is_held_where_it_was_last_seen(frame, monkeypatch)
     """While under THUMB_HOLD_SEEN of the thumb's points are visible, each thumb parameter
     costs ½ w (θ − θ_seen)² (value, gradient, H v, the Gauss-Newton system and its
     diagonal, the batch values); in sight, or with no pose to hold, nothing."""
-    from smd_handcap.fit import objective
+    from smd_handcap.fit.terms import thumb_hold
     thumb = dofs.digit_params("thumb")
     w = 3e-3
-    held, p = make_problem(frame, data_points=0, hold=w, hold_pose=frame[2].copy())
+    held, p = make_problem(frame, data_points=0, thumb_hold=w, hold_pose=frame[2].copy())
     plain, _ = make_problem(frame, data_points=0)
-    nowhere, _ = make_problem(frame, data_points=0, hold=w)          # no pose: off
+    nowhere, _ = make_problem(frame, data_points=0, thumb_hold=w)          # no pose: off
     q = p.copy()
     q[thumb] += np.deg2rad([5.0, -3.0, 20.0, 30.0])
-    monkeypatch.setattr(objective, "THUMB_HOLD_SEEN", 1.01)          # the thumb counts as hidden
+    monkeypatch.setattr(thumb_hold, "THUMB_HOLD_SEEN", 1.01)          # the thumb counts as hidden
     for pr in (held, plain, nowhere):
         pr.update_visibility(q)
         pr.resample(1)
         pr.rng = np.random.default_rng(0)
     assert 0.0 < held.thumb_seen < 1.01
-    np.testing.assert_array_equal(np.flatnonzero(held.hold_weight), thumb)
+    np.testing.assert_array_equal(np.flatnonzero(held.hold.weights), thumb)
     d = q - p
     v = np.eye(26)[thumb[3]]
     e, g, hv = held.evaluate(q, v)
@@ -284,9 +284,9 @@ def test_a_thumb_out_of_sight_is_held_where_it_was_last_seen(frame, monkeypatch)
     np.testing.assert_allclose(held.gn_diagonal(q) - plain.gn_diagonal(q),
                                w * np.isin(np.arange(26), thumb), atol=1e-12)
     assert nowhere.evaluate(q)[0] == pytest.approx(plain.evaluate(q)[0], rel=1e-12)
-    monkeypatch.setattr(objective, "THUMB_HOLD_SEEN", 0.0)           # in sight: not held
+    monkeypatch.setattr(thumb_hold, "THUMB_HOLD_SEEN", 0.0)           # in sight: not held
     held.update_visibility(q)
-    assert not held.hold_weight.any()
+    assert not held.hold.weights.any()
 
 
 def test_rows_made_by_a_visibility_pass_are_the_evaluations_own(frame):

@@ -39,7 +39,7 @@ def test_gauss_newton_system_is_the_objective_on_the_same_points(frame):
     q = off_pose(p)
     prob.update_visibility(q)
     prob.resample(1)
-    assert prob._collision is not None and len(prob.corr_idx) == 20
+    assert prob.collision.linear is not None and len(prob.corr_idx) == 20
     v = np.random.default_rng(0).normal(size=26) * 1e-2
     e, g, hv = prob.evaluate(q, v)
     value, g2, h = prob.gauss_newton_system(q, prob.idx)

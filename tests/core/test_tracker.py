@@ -122,7 +122,7 @@ def test_the_thumb_is_held_at_the_last_pose_it_was_seen_in():
     assert kept and 0 < kept[-1] < len(results) - 1      # seen for a while, then out of sight
     obs = tracker._segment(synth.render_frame(model, poses[-1], intr), results[-1].params)[0]
     problem = tracker._problem(obs)
-    assert problem.hold_pose is held and problem.hold == TrackerSettings().thumb_hold > 0
+    assert problem.hold.pose is held and problem.hold.w == TrackerSettings().thumb_hold > 0
 
 
 def test_every_optimiser_runs_the_same_loop(grasp_take):
