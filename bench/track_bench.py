@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import os
 import time
-from dataclasses import replace
 from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -26,8 +25,9 @@ from smd_handcap import synth
 from smd_handcap.io.take import Take  # noqa: E402
 from smd_handcap.model import dofs  # noqa: E402
 from smd_handcap.model.default_hand import default_hand  # noqa: E402
-from smd_handcap.track.tracker import Tracker, TrackerSettings, run_tracker, track_take  # noqa: E402
-from smd_handcap.track.two_pass import backward_settings, per_pass_settings, track_take_both_ways  # noqa: E402
+from smd_handcap.track.session import run_tracker, track_take, track_take_both_ways  # noqa: E402
+from smd_handcap.track.tracker import Tracker, TrackerSettings  # noqa: E402
+from smd_handcap.track.two_pass import backward_settings, per_pass_settings  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1] / "build" / "bench"
 
@@ -118,7 +118,7 @@ def run_to_run(frames: int, resolutions, motions, seeds=(1, 2), mismatched: bool
     for name, path in bench_takes(frames, resolutions, motions, mismatched):
         cells = []
         for seed in seeds:
-            m = run(path, TrackerSettings(seed=seed), both_ways=both_ways)
+            m = run(path, TrackerSettings().changed(seed=seed), both_ways=both_ways)
             cells.append(f"{m['mean']:5.1f} / {m['under20']:5.1f}")
         print(f"{name:34s} " + "   ".join(cells), flush=True)
 
@@ -131,7 +131,8 @@ def digit_lengths(frames: int, motions, votes: int = 0):
     print(HEADER)
     for label, kw in (("fingers ±6%", dict(perturb=0.06)), ("matched", {})):
         for motion in motions:
-            m = run(take_path(motion, 320, 240, frames, **kw), TrackerSettings(calibrate_digits=votes))
+            m = run(take_path(motion, 320, 240, frames, **kw),
+                    TrackerSettings().changed(calibration__digit_frames=votes))
             print(row(f"{motion} {label}", m), flush=True)
 
 
@@ -140,8 +141,8 @@ def both_ways(frames: int, resolutions, motions):
     last pose with its calibrated hand, the two averaged; two_pass.py's share of the
     iterations): ms are both passes'."""
     forward = per_pass_settings()
-    print(f"Both ways (the default for a recorded take: forward at {forward.iterations} iterations, "
-          f"then backward from its last pose at {backward_settings(forward).iterations}, averaged; "
+    print(f"Both ways (the default for a recorded take: forward at {forward.solve.iterations} iterations, "
+          f"then backward from its last pose at {backward_settings(forward).solve.iterations}, averaged; "
           "ms: both passes; keypoint errors in mm, matched hand unless noted)")
     print(HEADER)
     for name, path in bench_takes(frames, resolutions, motions):
@@ -165,7 +166,7 @@ def reused_hand(frames: int, motions, calibrate_on: str = "tap"):
         print(f"  {label}: size {tracker.scale:.3f}, digit lengths {lengths}")
         for motion in motions:
             m = run(take_path(motion, 320, 240, frames, **kw),
-                    TrackerSettings(calibrate_frames=0), model=hand)
+                    TrackerSettings().changed(calibration__size_frames=0), model=hand)
             print(row(f"{motion} {label} reused", m), flush=True)
 
 
@@ -178,25 +179,27 @@ def baselines(frames: int):
     print(f"{'optimiser':12s} {'ms/f':>8s} {'ratio':>6s} {'mean mm':>8s} {'<20mm':>6s} {'lost':>5s}")
     configs = [
         ("smd", TrackerSettings()),
-        ("smd μ=.09", TrackerSettings(mu=0.09)),       # the paper's meta step size
-        ("gd", TrackerSettings(optimiser="gd")),
-        ("bfgs", TrackerSettings(optimiser="bfgs")),
-        ("powell", TrackerSettings(optimiser="powell", iterations=4)),
-        ("apf", TrackerSettings(optimiser="apf", palm_points=60, points_per_phalanx=10,
-                                iterations=12, optimiser_settings=dict(particles=300, layers=12))),
-        ("smd determ.", TrackerSettings(stochastic=False)),
+        ("smd μ=.09", TrackerSettings().changed(solve__mu=0.09)),       # the paper's meta step size
+        ("gd", TrackerSettings().changed(solve__optimiser="gd")),
+        ("bfgs", TrackerSettings().changed(solve__optimiser="bfgs")),
+        ("powell", TrackerSettings().changed(solve__optimiser="powell",
+                                             solve__iterations=4)),
+        ("apf", TrackerSettings().changed(solve__optimiser="apf", sampling__palm_points=60,
+                                          sampling__points_per_phalanx=10, solve__iterations=12,
+                                          solve__optimiser_settings=dict(particles=300, layers=12))),
+        ("smd determ.", TrackerSettings().changed(sampling__stochastic=False)),
         # equal, small budgets: where adaptive step sizes should show (paper: 7 vs 23 its)
-        ("smd 12 it", TrackerSettings(iterations=12)),
-        ("gd 12 it", TrackerSettings(optimiser="gd", iterations=12)),
-        ("smd 20 it", TrackerSettings(iterations=20)),
-        ("gd 20 it", TrackerSettings(optimiser="gd", iterations=20)),
+        ("smd 12 it", TrackerSettings().changed(solve__iterations=12)),
+        ("gd 12 it", TrackerSettings().changed(solve__optimiser="gd", solve__iterations=12)),
+        ("smd 20 it", TrackerSettings().changed(solve__iterations=20)),
+        ("gd 20 it", TrackerSettings().changed(solve__optimiser="gd", solve__iterations=20)),
         ("smd+polish", TrackerSettings()),
     ]
     base = None
     for name, s in configs:
         # a matched hand, no size calibration: its search would cost the same on every row
-        finish = s.polish_steps if name.endswith("+polish") else 0
-        m = run(path, replace(s, calibrate_frames=0, polish_steps=finish), frames)
+        finish = s.solve.polish_steps if name.endswith("+polish") else 0
+        m = run(path, s.changed(calibration__size_frames=0, solve__polish_steps=finish), frames)
         base = base or m["ms"]
         print(f"{name:12s} {m['ms']:8.1f} {m['ms'] / base:6.2f} {m['mean']:8.1f} {m['under20']:6.1f} "
               f"{m['lost']:5d}", flush=True)

@@ -182,7 +182,7 @@ def job(args, log) -> dict:
     except SolveError as exc:
         raise JobError(str(exc)) from None
     t_solve = time.perf_counter()
-    solver_seconds = float(sum(solved.secs))
+    solver_seconds = solved.seconds
     result = get_result(arm)
     model, rig_scale = model_for_rig(arm)
     smooth = not args.no_smooth and (prefs.use_filter if prefs is not None else True)

@@ -1,11 +1,9 @@
 """Add-on preferences: the tracker's defaults (Edit > Preferences > Add-ons > SMD Hand Capture).
 
-`tracker_settings(context)` turns them into keyword arguments for the core's
-`TrackerSettings`, keeping only the fields the core knows.
+Each preference is one core setting (`FIELDS`: its name in `TrackerSettings.changed`), its
+default read from the core; `tracker_settings(context)` is the core's settings with them.
 """
 from __future__ import annotations
-
-import dataclasses
 
 import bpy
 from bpy.props import BoolProperty, FloatProperty, IntProperty
@@ -20,27 +18,27 @@ class SMDHAND_AddonPreferences(bpy.types.AddonPreferences):
     bl_idname = ADDON
 
     points_per_phalanx: IntProperty(
-        name="Points per Phalanx", default=CORE.points_per_phalanx, min=1, max=64,
+        name="Points per Phalanx", default=CORE.sampling.points_per_phalanx, min=1, max=64,
         description="Surface sample points drawn on each finger bone per iteration")
     palm_points: IntProperty(
-        name="Palm Points", default=CORE.palm_points, min=1, max=256,
+        name="Palm Points", default=CORE.sampling.palm_points, min=1, max=256,
         description="Surface sample points drawn on the palm per iteration")
     iterations: IntProperty(
-        name="Iterations per Frame", default=CORE.iterations, min=1, max=5000,
+        name="Iterations per Frame", default=CORE.solve.iterations, min=1, max=5000,
         description="Optimiser iterations spent on each frame")
     mu: FloatProperty(
-        name="Meta Step (μ)", default=CORE.mu, min=0.0, soft_max=1.0, precision=3,
+        name="Meta Step (μ)", default=CORE.solve.mu, min=0.0, soft_max=1.0, precision=3,
         description="SMD meta step size μ, normalised per parameter (Bray et al. 2005 use about 0.09; "
                     "0.03 tracks best in the benchmark)")
     lam: FloatProperty(
-        name="Decay (λ)", default=CORE.lam, min=0.0, max=1.0, precision=3,
+        name="Decay (λ)", default=CORE.solve.lam, min=0.0, max=1.0, precision=3,
         description="SMD decay λ of the gain vector, 0 to 1 (paper: close to 1)")
     stochastic: BoolProperty(
-        name="Stochastic Sampling", default=CORE.stochastic,
+        name="Stochastic Sampling", default=CORE.sampling.stochastic,
         description="Draw new surface points every iteration (SMD); off: a fixed point set")
     seed: IntProperty(name="Seed", default=CORE.seed, min=0, description="Random seed of the sampling")
     calibrate_digits: IntProperty(
-        name="Digit Length Frames", default=CORE.calibrate_digits, min=0, max=1000,
+        name="Digit Length Frames", default=CORE.calibration.digit_frames, min=0, max=1000,
         description="Frames, after the hand size, over which each finger's length is measured "
                     "(0: the rig's proportions as they are)")
     use_filter: BoolProperty(
@@ -82,23 +80,19 @@ def get(context=None) -> SMDHAND_AddonPreferences | None:
     return addon.preferences if addon else None
 
 
-DEFAULTS = {k: getattr(CORE, k) for k in ("points_per_phalanx", "palm_points", "iterations", "mu",
-                                         "lam", "stochastic", "seed", "calibrate_digits")}
-
-
-def tracker_kwargs(context=None, **overrides) -> dict:
-    """Preference values as TrackerSettings keyword arguments (core field names)."""
-    prefs = get(context)
-    values = {k: (getattr(prefs, k) if prefs else v) for k, v in DEFAULTS.items()}
-    values.update({k: v for k, v in overrides.items() if v is not None})
-    return values
+# preference -> core setting (TrackerSettings.changed's names)
+FIELDS = {"points_per_phalanx": "sampling__points_per_phalanx", "palm_points": "sampling__palm_points",
+          "iterations": "solve__iterations", "mu": "solve__mu", "lam": "solve__lam",
+          "stochastic": "sampling__stochastic", "seed": "seed", "calibrate_digits": "calibration__digit_frames"}
 
 
 def tracker_settings(context=None, **overrides):
-    """A core `TrackerSettings` from the preferences (unknown fields are dropped)."""
-    known = {f.name for f in dataclasses.fields(TrackerSettings)}
-    return TrackerSettings(**{k: v for k, v in tracker_kwargs(context, **overrides).items()
-                              if k in known})
+    """The core's `TrackerSettings` with the preferences' values (`overrides`: preference
+    names, None = the preference's own)."""
+    prefs = get(context)
+    values = {pref: getattr(prefs, pref) if prefs else CORE.get(key) for pref, key in FIELDS.items()}
+    values.update({k: v for k, v in overrides.items() if v is not None})
+    return CORE.changed(**{FIELDS[k]: v for k, v in values.items()})
 
 
 classes = (SMDHAND_AddonPreferences,)

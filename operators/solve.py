@@ -115,7 +115,9 @@ def rig_keypoints_camera(arm, model, camera_world) -> np.ndarray:
 
 
 class SolveJob:
-    """Frame-by-frame tracking state shared by the modal, synchronous and headless paths."""
+    """A solve of the scene's take on its rig: the core's resumable `TakeSolve` (the same
+    loop as the command line's) and what Blender needs around it (frames of the scene, the
+    rig's start pose, the result kept on the armature, the rig shown in each solved pose)."""
 
     def __init__(self, context, init_mode: str = 'POSE', frame_start=None, frame_end=None,
                  settings=None, log=None, both_ways: bool = False):
@@ -123,7 +125,7 @@ class SolveJob:
         from . import preferences
         from .take_import import camera_to_world, open_take
         try:
-            from ..smd_handcap.track.tracker import Tracker
+            from ..smd_handcap.track.session import TakeSolve
         except ImportError as exc:
             raise SolveError(f"the tracker is not available ({exc})") from None
         scene = context.scene
@@ -155,105 +157,78 @@ class SolveJob:
                              f"(take frames {first}-{last})")
         self.frames = list(range(lo, hi + 1))
         self.offset = pg.frame_start
-        settings = settings or preferences.tracker_settings(context)
-        if both_ways:        # forward at half the iterations, backward fewer (core two_pass.py)
-            from ..smd_handcap.track.two_pass import per_pass_settings
-            settings = per_pass_settings(settings)
-        self.tracker = Tracker(self.model, self.take.intrinsics, settings)
         self.log = log
-        self.done: list[int] = []
-        self.params, self.kps, self.lost, self.resid, self.secs = [], [], [], [], []
-        self.scales: list[float] = []
         self.notes: list[str] = []
-        # both ways (core two_pass.py): the forward results, then a second tracker's going back
-        self.both_ways = bool(both_ways)
-        self._ahead, self._behind, self._back = [], [], None
-
+        init_keypoints = None
         if init_mode == 'POSE':
             # the animator's rough pose on the first frame: its keypoints in camera space
             # (the tracker fits the hand size and the 26 params to them, fit_to_keypoints)
             scene.frame_set(lo)
             kp = rig_keypoints_camera(self.arm, self.model, self.camera_world)
             if np.all(kp[:, 2] > 0.05):
-                self.tracker.start(init_keypoints=kp)
+                init_keypoints = kp
             else:
                 self.notes.append("the rig is not in front of the camera on the first frame: "
                                   "starting automatically")
+        self.solve = TakeSolve(self.take, self.model, settings or preferences.tracker_settings(context),
+                               both_ways=both_ways, frames=[f - self.offset for f in self.frames],
+                               init_keypoints=init_keypoints)
+        self.tracker = self.solve.tracker
+        self.both_ways = self.solve.both_ways
 
     @property
     def total(self) -> int:
         """Frames to solve (twice the range both ways: each pass's)."""
-        return len(self.frames) * (2 if self.both_ways else 1)
+        return self.solve.total
 
     @property
     def steps_done(self) -> int:
-        return len(self.done) + len(self._behind)
+        return self.solve.steps_done
 
     @property
     def finished(self) -> bool:
-        return self.steps_done >= self.total
+        return self.solve.finished
 
-    def _read(self, frame):
-        from ..smd_handcap.io.take import FrameError
-        try:
-            return self.take.read(frame - self.offset), None
-        except FrameError as exc:
-            return None, exc.reason
+    @property
+    def going_back(self) -> bool:
+        return bool(self.solve.behind)
 
-    def step(self):
+    @property
+    def done(self) -> list[int]:
+        """Scene frames solved so far."""
+        return [i + self.offset for i in self.solve.solved_frames]
+
+    @property
+    def lost(self) -> list[bool]:
+        return [bool(r.lost) for r in self.solve.results]
+
+    @property
+    def seconds(self) -> float:
+        return float(sum(r.seconds for r in self.solve.results))
+
+    def step(self) -> int:
         """Solve the next frame (going back once the forward pass is done, both ways);
         returns its scene frame number."""
-        if len(self.done) >= len(self.frames):
-            return self._step_back()
-        frame = self.frames[len(self.done)]
-        t0 = time.perf_counter()
-        depth, error = self._read(frame)
-        res = self.tracker.track(depth, error)
-        if res.error and (depth is None or res.lost):
-            self.notes.append(f"frame {frame}: {res.error}")
-        self.done.append(frame)
-        self._ahead.append(res)
-        self.params.append(np.asarray(res.params, float))
-        self.kps.append(np.asarray(res.keypoints, float))
-        self.lost.append(bool(res.lost))
-        self.resid.append(float(res.residual_mm))
-        self.scales.append(float(getattr(res, "scale", 1.0)))
-        self.secs.append(time.perf_counter() - t0)
-        return frame
-
-    def _step_back(self):
-        """One frame of the backward pass (a tracker with the forward pass's calibrated hand,
-        from its last good pose, through the frames in reverse); the frame's solved values
-        become the two passes' combination (two_pass.combine), the forward result is kept."""
-        from ..smd_handcap.track.two_pass import backward_tracker, combine
-        if self._back is None:
-            self._back = backward_tracker(self.tracker, self._ahead, self.take.intrinsics)
-        i = len(self.frames) - 1 - len(self._behind)
-        frame = self.frames[i]
-        t0 = time.perf_counter()
-        depth, error = self._read(frame)
-        self._behind.append(self._back.track(depth, error))
-        r = combine(self._ahead[i], self._behind[-1], self.tracker)
-        self.params[i] = np.asarray(r.params, float)
-        self.kps[i] = np.asarray(r.keypoints, float)
-        self.lost[i] = bool(r.lost)
-        self.resid[i] = float(r.residual_mm)
-        self.scales[i] = float(r.scale)
-        self.secs[i] += time.perf_counter() - t0
+        step = self.solve.step()
+        frame = step.index + self.offset
+        if step.direction == "forward" and step.result.lost and step.result.error:
+            self.notes.append(f"frame {frame}: {step.result.error}")
         return frame
 
     def store(self):
-        if self.done:
-            store_result(self.arm, self.take_path, self.done, self.params, self.kps, self.lost,
-                         self.resid, self.secs, self.camera_world, self.scales, self.offset)
+        res = self.solve.results
+        if res:
+            store_result(self.arm, self.take_path, self.done, [r.params for r in res],
+                         [r.keypoints for r in res], self.lost, [r.residual_mm for r in res],
+                         [r.seconds for r in res], self.camera_world, [r.scale for r in res], self.offset)
 
     def show(self, frame: int):
         """Move the scene to `frame` and put the rig in that frame's solved pose."""
         from .bake import pose_channels
         self.scene.frame_set(frame)
-        i = self.done.index(frame)
-        chans = pose_channels(self.arm, self.model, self.params[i][None], self.camera_world,
-                              self.rig_scale, hand_scale=self.scales[i:i + 1])
+        r = self.solve.results[self.done.index(frame)]
+        chans = pose_channels(self.arm, self.model, np.asarray(r.params, float)[None], self.camera_world,
+                              self.rig_scale, hand_scale=np.array([r.scale]))
         for name, ch in chans.items():
             pb = self.arm.pose.bones[name]
             if pb.rotation_mode != 'QUATERNION':
@@ -264,8 +239,9 @@ class SolveJob:
 
     def summary(self, stopped: bool = False) -> str:
         n, lost = len(self.done), int(np.sum(self.lost))
-        if stopped and self._behind:
-            what = (f"stopped going back after {len(self._behind)} of {n} frames (kept: the "
+        behind = len(self.solve.behind)
+        if stopped and behind:
+            what = (f"stopped going back after {behind} of {n} frames (kept: the "
                     "others as solved forward)")
         elif stopped:
             what = f"stopped after {n} of {len(self.frames)} frames (kept)"
@@ -379,9 +355,9 @@ class SMDHAND_OT_solve(bpy.types.Operator):
             return self._finish(context, stopped=True)
         n = job.steps_done
         context.window_manager.progress_update(n)
-        going = " going back" if job._behind else ""
+        going = " going back" if job.going_back else ""
         self._set_status(context, f"Solving frame {frame}{going} ({n}/{job.total}), "
-                                  f"{sum(job.secs) / max(n, 1):.2f} s/frame, Esc to stop",
+                                  f"{job.seconds / max(n, 1):.2f} s/frame, Esc to stop",
                          n / job.total)
         if job.finished:
             return self._finish(context, stopped=False)

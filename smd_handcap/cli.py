@@ -240,8 +240,9 @@ def cmd_track(args) -> int:
     from .io.take import Take
 
     take = Take.open(args.take)
-    from .track.tracker import Tracker, TrackerSettings, run_tracker  # after the take: bad takes fail fast
-    from .track.two_pass import backward_settings, per_pass_settings, run_both_ways
+    from .track.session import TakeSolve  # after the take: bad takes fail fast
+    from .track.settings import TrackerSettings
+    from .track.two_pass import backward_settings
     model, model_name = _load_model(args)
     init_frame, init_kp = 0, None
     if args.init_keypoints:
@@ -253,14 +254,14 @@ def cmd_track(args) -> int:
         _check_out(hand_out)
         if hand_out.resolve() == out.resolve():
             raise CliError(f"{hand_out}: --save-hand and --out name the same file")
-    settings = TrackerSettings(optimiser=args.optimiser, stochastic=not args.deterministic,
-                               seed=args.seed)
+    settings = TrackerSettings().changed(solve__optimiser=args.optimiser, sampling__stochastic=not args.deterministic,
+                                         seed=args.seed)
     if args.size_frames is not None:
-        settings.calibrate_frames = args.size_frames
+        settings.calibration.size_frames = args.size_frames
     if args.iterations:
-        settings.iterations = args.iterations
+        settings.solve.iterations = args.iterations
     if args.digit_lengths is not None:
-        settings.calibrate_digits = args.digit_lengths
+        settings.calibration.digit_frames = args.digit_lengths
     meta = {"tool": "smd_handcap track", "take": str(take.root.resolve()), "take_frames": len(take),
             "model": model_name, "side": model.side, "init_keypoints": args.init_keypoints,
             "init_frame": init_frame if init_kp is not None else None,
@@ -272,25 +273,29 @@ def cmd_track(args) -> int:
     lost = 0
     t0 = time.perf_counter()
     # both ways, the passes share the frame's iterations (two_pass.py: better than one full pass)
-    tracker = Tracker(model, take.intrinsics, per_pass_settings(settings) if both_ways else settings)
-    if both_ways:           # both passes first (progress over 2n frames), then the mean is written
-        meta["iterations_per_pass"] = {"forward": tracker.settings.iterations,
-                                       "backward": backward_settings(tracker.settings).iterations}
-        progress = Progress(2 * len(take), label="frame (both ways)", enabled=not args.quiet)
-        results = run_both_ways(tracker, take, progress=lambda i, n, r: progress.update(i + 1),
-                                init_keypoints=init_kp, init_frame=init_frame)
-        progress = Progress(len(take), enabled=False)
-    else:
-        progress = Progress(len(take), enabled=not args.quiet)
-        results = run_tracker(tracker, take, init_keypoints=init_kp, init_frame=init_frame)
+    solve = TakeSolve(take, model, settings, both_ways=both_ways, init_keypoints=init_kp, init_frame=init_frame)
+    tracker = solve.tracker
+    if both_ways:
+        meta["iterations_per_pass"] = {"forward": tracker.settings.solve.iterations,
+                                       "backward": backward_settings(tracker.settings).solve.iterations}
+    progress = Progress(solve.total, label="frame (both ways)" if both_ways else "frame", enabled=not args.quiet)
+
+    def write(writer, i, r):
+        nonlocal lost
+        if r.error:
+            # the tracker's reasons do not say which file; every error in a result must
+            r = dataclasses.replace(r, error=f"{take.frame_paths[i].name}: {r.error}")
+        writer.append(r, frame=i)
+        lost += bool(r.lost)
     with ResultWriter(out, meta) as writer:
-        for i, r in enumerate(results):
-            if r.error:
-                # the tracker's reasons do not say which file; every error in a result must
-                r = dataclasses.replace(r, error=f"{take.frame_paths[i].name}: {r.error}")
-            writer.append(r, frame=i)
-            lost += bool(r.lost)
-            progress.update(i + 1, lost)
+        while not solve.finished:               # forward, frames are written as they are solved
+            step = solve.step()
+            if not both_ways:
+                write(writer, step.index, step.result)
+            progress.update(solve.steps_done, lost)
+        if both_ways:                           # both ways, the means once both passes are done
+            for i, r in zip(solve.solved_frames, solve.results):
+                write(writer, i, r)
     wall = time.perf_counter() - t0
     if hand_out is not None:
         tracker.calibrated_model().save(hand_out)

@@ -29,12 +29,9 @@ from ..model.hand_model import HandModel
 from . import init
 from .settings import FrameResult, TrackerSettings
 
-__all__ = ["FrameResult", "Tracker", "TrackerSettings", "run_tracker", "track_take"]
+__all__ = ["FrameResult", "Tracker", "TrackerSettings"]
 
 _PALM_ONLY = np.arange(dofs.N_PARAMS) < 6
-SETTLED_VOTES, SETTLED_SPREAD = 4, 0.01    # calibration ends early once the size is settled
-DIGIT_MIN_VOTES = 3             # a digit's length changes once it has this many votes
-SECOND_OPINION_MARGIN = 0.7     # a blob re-initialisation replaces a doubtful track this much better
 # one unit per parameter for step sizes and convergence: 1 mm, 1°
 PARAM_SCALE = np.where(dofs.IS_ANGLE, np.deg2rad(1.0), 0.001)
 
@@ -46,13 +43,13 @@ class Tracker:
         self.settings = s = settings or TrackerSettings()
         # large frames are tracked on every k-th pixel: 45 sample points need no more, and
         # segmentation and per-frame maps then cost the same at 640x480 as at 320x240
-        self.stride = max(1, -(-intrinsics.width // s.max_width))
+        self.stride = max(1, -(-intrinsics.width // s.segment.max_width))
         k = self.stride
         self.intr = replace(intrinsics, width=-(-intrinsics.width // k), height=-(-intrinsics.height // k),
                             fx=intrinsics.fx / k, fy=intrinsics.fy / k, cx=intrinsics.cx / k, cy=intrinsics.cy / k)
-        self.pool = self.base_pool = make_pool(model, per_part=s.pool_per_part, seed=s.seed)
-        self.sampler = Sampler(self.pool, model.n_bones, s.points_per_phalanx, s.palm_points,
-                               s.stochastic, seed=s.seed)
+        self.pool = self.base_pool = make_pool(model, per_part=s.sampling.pool_per_part, seed=s.seed)
+        self.sampler = Sampler(self.pool, model.n_bones, s.sampling.points_per_phalanx, s.sampling.palm_points,
+                               s.sampling.stochastic, seed=s.seed)
         self.opt = self._make_optimiser()
         self.hand_length = float(np.linalg.norm(
             model.keypoint_rest[dofs.KEYPOINT_NAMES.index("middle_tip")] - model.wrist))
@@ -69,20 +66,20 @@ class Tracker:
         self._last_good = None      # (26,) the pose before the track was lost
         self._thumb_pose = None     # (26,) the last tracked pose with the thumb in sight
         self._doubt = 0             # doubtful frames in a row (see _second_opinion)
-        self._doubt_needed = self.settings.doubt_frames
+        self._doubt_needed = self.settings.doubt.frames
 
     def _make_optimiser(self):
         s = self.settings
         scale = PARAM_SCALE
-        # no parameter moves more than 10 mm / 10° in one iteration: a bad sample set must
-        # not throw the hand off the data
-        kw = dict(param_scale=scale, max_step=10.0) if s.optimiser in ("smd", "gd") else dict(param_scale=scale)
-        if s.optimiser in ("smd",):
-            kw.update(mu=s.mu, lam=s.lam, blowup=s.blowup)
-        if s.optimiser == "apf":
+        # a bad sample set must not throw the hand off the data: steps capped (in PARAM_SCALE units)
+        kw = dict(param_scale=scale, max_step=s.solve.max_step) if s.solve.optimiser in ("smd", "gd") \
+            else dict(param_scale=scale)
+        if s.solve.optimiser in ("smd",):
+            kw.update(mu=s.solve.mu, lam=s.solve.lam, blowup=s.solve.blowup)
+        if s.solve.optimiser == "apf":
             kw.update(seed=s.seed)
-        kw.update(s.optimiser_settings)
-        return solver.make(s.optimiser, **kw)
+        kw.update(s.solve.optimiser_settings)
+        return solver.make(s.solve.optimiser, **kw)
 
     # -- public ----------------------------------------------------------------------------
     def start(self, init_params: np.ndarray | None = None, init_keypoints: np.ndarray | None = None,
@@ -99,7 +96,7 @@ class Tracker:
             init_params = kinematics.fit_to_keypoints(model, kp)
         if scale is not None:
             self.scale = float(scale)
-            self._scale_estimates = [self.scale] * max(1, self.settings.calibrate_frames)
+            self._scale_estimates = [self.scale] * max(1, self.settings.calibration.size_frames)
         self._start = None if init_params is None else dofs.constrain(np.asarray(init_params, float))
         if self._start is not None:           # the given pose replaces whatever was tracked
             self.params = self.previous = None
@@ -119,13 +116,13 @@ class Tracker:
             p, iters, problem = self._initialise(depth)
             if problem is not None and self.calibrating:
                 p = self._calibrate(problem, p)       # the first size vote: the search's own pose
-            if problem is not None and self.settings.reset_steps_after_init:
+            if problem is not None and self.settings.solve.reset_steps_after_init:
                 # tracking goes on from a pose near the optimum: step sizes from the
                 # curvature there, not whatever the search from far away adapted to
                 self._steps_from_curvature(problem, p)
         else:
             p, iters, problem = self._track_step(depth, self._predict())
-            if problem is not None and self.settings.doubt_frames > 0:
+            if problem is not None and self.settings.doubt.frames > 0:
                 p, iters, problem = self._second_opinion(depth, p, iters, problem)
         if problem is None:
             return self._lost(t0, "hand not found")
@@ -180,39 +177,39 @@ class Tracker:
         # the long fingers curled / opened, the thumb left as tracked: a thumb curled out of
         # sight behind the palm costs nothing there, and once swapped in it stayed curled
         local = [init.closed(p, thumb=False), init.opened(p, thumb=False)]
-        if s.doubt_turn > 0:
-            local += init.turned_hypotheses(p, np.deg2rad(s.doubt_turn))
+        if s.doubt.turn > 0:
+            local += init.turned_hypotheses(p, np.deg2rad(s.doubt.turn))
         self._calibration_paused = True
         for p0 in local:
             self.opt.reset()
             # each on its own segmentation (cut at its wrist): on the blob's, which keeps
             # the forearm, a solve from the true pose drifts 10 mm up the arm
-            q2, it2, own = self._solve(depth, p0, s.init_iterations, near=True)
+            q2, it2, own = self._solve(depth, p0, s.init.iterations, near=True)
             more += it2
             score = blob.fit_report(q2).badness if own is not None else np.inf
             if score < best[0]:
                 best = (score, q2, own)
         self._calibration_paused = False
         theirs, q, winner = best
-        if theirs < SECOND_OPINION_MARGIN * blob.fit_report(p).badness:
-            self._doubt_needed = s.doubt_frames
+        if theirs < s.doubt.margin * blob.fit_report(p).badness:
+            self._doubt_needed = s.doubt.frames
             self._steps_from_curvature(winner, q)
             self.params = None                     # no velocity from the pose it replaces
             winner.last_fit = winner.fit_report(q)
             return q, iters + more, winner
-        self._doubt_needed = s.doubt_cooldown
+        self._doubt_needed = s.doubt.cooldown
         self.opt = optimiser                       # the track goes on as if never asked
         return p, iters + more, problem
 
     def _is_doubtful(self, fit) -> bool:
         s = self.settings
-        return (fit.rms * 1000 > s.doubt_residual_mm or fit.explained < s.doubt_explained
-                or fit.coverage < s.doubt_coverage)
+        return (fit.rms * 1000 > s.doubt.residual_mm or fit.explained < s.doubt.explained
+                or fit.coverage < s.doubt.coverage)
 
     def _is_lost(self, fit) -> bool:
         s = self.settings
-        return (fit.rms * 1000 > s.lost_residual_mm or fit.coverage < s.lost_coverage
-                or fit.explained < s.lost_explained)
+        return (fit.rms * 1000 > s.lost.residual_mm or fit.coverage < s.lost.coverage
+                or fit.explained < s.lost.explained)
 
     def keypoints(self, p: np.ndarray, skinning: np.ndarray | None = None) -> np.ndarray:
         """(21,3) keypoints at p for the calibrated hand size (`skinning` at p if known)."""
@@ -242,7 +239,7 @@ class Tracker:
         if self.previous is None:
             return self.params
         s = self.settings
-        gain = np.where(_PALM_ONLY, s.prediction_palm, s.prediction)
+        gain = np.where(_PALM_ONLY, s.motion.palm, s.motion.digits)
         return dofs.constrain(self.params + gain * (self.params - self.previous))
 
     @property
@@ -252,20 +249,20 @@ class Tracker:
 
     @property
     def _sizing(self) -> bool:
-        """Fewer size votes than `calibrate_frames`, unless the last `SETTLED_VOTES` all lie
-        within `SETTLED_SPREAD` of their median (each vote costs a size search, ~40 ms: a
+        """Fewer size votes than `size_frames`, unless the last `settled_votes` all lie
+        within `settled_spread` of their median (each vote costs a size search, ~40 ms: a
         settled size need not be voted on further)."""
-        votes = self._scale_estimates
-        if len(votes) >= self.settings.calibrate_frames:
+        votes, c = self._scale_estimates, self.settings.calibration
+        if len(votes) >= c.size_frames:
             return False
-        last = votes[-SETTLED_VOTES:]
-        return not (len(votes) >= 2 * SETTLED_VOTES
-                    and max(abs(v - float(np.median(votes))) for v in last) < SETTLED_SPREAD)
+        last = votes[-c.settled_votes:]
+        return not (len(votes) >= 2 * c.settled_votes
+                    and max(abs(v - float(np.median(votes))) for v in last) < c.settled_spread)
 
     @property
     def _digit_sizing(self) -> bool:
         """The size is known, fewer digit votes than `calibrate_digits`."""
-        return len(self._digit_estimates) < self.settings.calibrate_digits and bool(self._scale_estimates)
+        return len(self._digit_estimates) < self.settings.calibration.digit_frames and bool(self._scale_estimates)
 
     def _segment(self, depth, p):
         """(observation of the hand around pose p, the skinning matrices at p (B,3,4), the
@@ -278,18 +275,12 @@ class Tracker:
         forward = kp[dofs.KEYPOINT_NAMES.index("middle_mcp")] - wrist
         forward /= np.linalg.norm(forward)
         mask = segment.segment_predicted(depth, self.intr, pts, wrist, forward,
-                                         wrist_margin=self.settings.wrist_margin)
+                                         wrist_margin=self.settings.segment.wrist_margin)
         return make_observation(depth, mask, self.intr), a, posed
 
     def _problem(self, obs):
-        s = self.settings
-        from ..fit.settings import ObjectiveSettings
-        objective = ObjectiveSettings(robust=s.robust, visibility_every=s.visibility_every, edge_px=s.edge_px,
-                                      data_points=s.data_points, prior=s.prior, synergy=s.synergy,
-                                      occlusion=s.occlusion, crossing=s.crossing, collision=s.collision,
-                                      jacobian_every=s.jacobian_every, thumb_hold=s.thumb_hold)
-        return DepthProblem(self.model, self.pool, self.sampler, obs, objective, scale=self.scale,
-                            seed=s.seed + self.frame, hold_pose=self._thumb_pose)
+        return DepthProblem(self.model, self.pool, self.sampler, obs, self.settings.objective, scale=self.scale,
+                            seed=self.settings.seed + self.frame, hold_pose=self._thumb_pose)
 
     def _convergence(self):
         """Stop rule for a stochastic objective: each step jitters with the sample set, so
@@ -297,16 +288,16 @@ class Tracker:
         s = self.settings
         inv_scale = 1.0 / PARAM_SCALE
         history = []
-        start = max(s.min_iterations, s.drift_window)
+        start = max(s.solve.min_iterations, s.solve.drift_window)
 
         def callback(iteration, p, value):
             history.append(p)
             # (the solver skips the callback on a step it takes back: count what is here)
-            if iteration < start or s.tol <= 0 or len(history) <= s.drift_window:
+            if iteration < start or s.solve.tol <= 0 or len(history) <= s.solve.drift_window:
                 return False
-            drift = p - history[-1 - s.drift_window]
+            drift = p - history[-1 - s.solve.drift_window]
             drift *= inv_scale
-            return float(np.max(np.abs(drift))) < s.tol
+            return float(np.max(np.abs(drift))) < s.solve.tol
         callback.history = history
         return callback
 
@@ -320,11 +311,12 @@ class Tracker:
         alongside the size, at poses fitted with a hand of the wrong size, a 0.9x hand's
         fingers came out 5 % long (and right at its true poses). Returns p, its wrist moved
         if the size changed (`recentred`)."""
+        c = self.settings.calibration
         fit = problem.fit_report(p)
-        if not (fit.rms < 0.006 and fit.explained > 0.8):
+        if not (fit.rms < c.vote_rms and fit.explained > c.vote_explained):
             return p
         if not self._sizing:
-            if fit.rms < 0.005 and fit.coverage > 0.8 and fit.explained > 0.85:
+            if fit.rms < c.keep_rms and fit.coverage > c.keep_coverage and fit.explained > c.keep_explained:
                 self._digit_vote(problem, p)
             return p
         s_new, p_new = fit_size(problem, p, self.scale)
@@ -332,7 +324,7 @@ class Tracker:
         problem.scale = s_new
         good = problem.fit_report(p_new)
         problem.scale = self.scale
-        if good.rms < 0.005 and good.coverage > 0.8 and good.explained > 0.85:
+        if good.rms < c.keep_rms and good.coverage > c.keep_coverage and good.explained > c.keep_explained:
             self._scale_estimates.append(float(np.clip(s_new, *SCALE_LIMITS)))
             old, self.scale = self.scale, float(np.median(self._scale_estimates))
             problem.scale = self.scale
@@ -346,7 +338,7 @@ class Tracker:
         """Each digit's length refined with the pose at p (`refine_digits`), kept for the
         digits straight enough and seen enough to show it (a finger curling away from the
         camera comes out short: 0.85 for a true 1.0) and not stopped at a limit; a digit's
-        length is the median of its votes once it has DIGIT_MIN_VOTES. Only a hand whose
+        length is the median of its votes once it has `digit_min_votes`. Only a hand whose
         palm faces the camera votes: seen from the back, fingers bending away show their
         tips at a grazing angle, and the lengths came out up to 6 % short (back-of-hand
         takes 4.2 -> 6.2 mm with those votes); a frame that does not vote still counts."""
@@ -359,10 +351,10 @@ class Tracker:
         self._digit_estimates.append(est)
         for i, d in enumerate(dofs.DIGITS):
             flex = p[dofs.PARAM_INDEX[f"{d}_mcp_flex"]] + p[dofs.distal_flex(d)]
-            if (flex < np.deg2rad(s.digit_max_flex) and seen[i] > s.digit_min_seen
+            if (flex < np.deg2rad(s.calibration.digit_max_flex) and seen[i] > s.calibration.digit_min_seen
                     and DIGIT_LIMITS[0] < est[d] < DIGIT_LIMITS[1]):
                 self._digit_votes[d].append(est[d])
-        new = {d: float(np.median(v)) if len(v) >= DIGIT_MIN_VOTES else self.digit_scale[d]
+        new = {d: float(np.median(v)) if len(v) >= s.calibration.digit_min_votes else self.digit_scale[d]
                for d, v in self._digit_votes.items()}
         if new != self.digit_scale:
             self._set_digit_scale(new)
@@ -380,7 +372,7 @@ class Tracker:
         gradient warm-up is the better start and stays.)"""
         if hasattr(self.opt, "set_step_sizes"):
             diag = problem.gn_diagonal(p)
-            self.opt.set_step_sizes(self.settings.first_step / np.maximum(diag, 1e-12 * diag.max()))
+            self.opt.set_step_sizes(self.settings.solve.first_step / np.maximum(diag, 1e-12 * diag.max()))
 
     def _track_step(self, depth, p0):
         """Solve a tracking frame; if the fit ends clearly worse than the prediction (a bad
@@ -390,9 +382,10 @@ class Tracker:
         if problem is None:
             return p, iters, problem
         fit = problem.fit_report(p)
-        if fit.rms > 0.005 or fit.explained < 0.8:          # only a doubtful fit is re-checked
+        s = self.settings.solve
+        if fit.rms > s.recheck_rms or fit.explained < s.recheck_explained:   # only a doubtful fit
             before, after = problem.fit_report(p0).badness, fit.badness
-            if after > max(2.0 * before, before + 0.003):
+            if after > max(s.recheck_worse * before, before + s.recheck_margin):
                 self.opt.reset()
                 p2, iters2, problem2 = self._solve(depth, p0, obs=problem.obs, finish=True)
                 fit2 = problem2.fit_report(p2)
@@ -418,13 +411,14 @@ class Tracker:
             self._steps_from_curvature(problem, p0)
         problem.update_visibility(p0, skinning, posed)
         stop = self._convergence()
-        res = self.opt.minimize(problem, p0, max_iter=iterations or self.settings.iterations, callback=stop)
+        res = self.opt.minimize(problem, p0, max_iter=iterations or self.settings.solve.iterations, callback=stop)
         # iterate averaging (Polyak): the stochastic steps jitter around the optimum, their
         # mean over the last iterations is closer to it than the last iterate
-        tail = stop.history[-self.settings.average_last:] + [res.p]
-        p = problem.constrain(np.mean(tail, axis=0)) if len(stop.history) >= 2 * self.settings.average_last else res.p
-        if finish and self.settings.polish_steps:
-            p = polish(problem, p, self.settings.polish_steps)
+        tail = stop.history[-self.settings.solve.average_last:] + [res.p]
+        averaged = len(stop.history) >= 2 * self.settings.solve.average_last
+        p = problem.constrain(np.mean(tail, axis=0)) if averaged else res.p
+        if finish and self.settings.solve.polish_steps:
+            p = polish(problem, p, self.settings.solve.polish_steps)
         if self.calibrating and active is None:
             p = self._calibrate(problem, p)
         return p, res.n_iter, problem
@@ -437,7 +431,7 @@ class Tracker:
         if self._start is not None:
             p, self._start = self._start, None
             self._last_good = p          # a given start that fits badly is recovered from, not
-            return self._solve(depth, p, self.settings.init_iterations, near=True)   # dropped
+            return self._solve(depth, p, self.settings.init.iterations, near=True)   # dropped
         if self._last_good is not None:
             # the hand is usually still near where the track was lost: if a solve from there
             # fits well, that is the answer (blob hypotheses start from an open hand at the
@@ -445,10 +439,10 @@ class Tracker:
             # pose as it was, with its digits curled and open.
             best = None
             self._calibration_paused = True
-            for p0 in init.recovery_hypotheses(self._last_good) if self.settings.recover_fingers \
+            for p0 in init.recovery_hypotheses(self._last_good) if self.settings.init.recover_fingers \
                     else [self._last_good]:
                 self.opt.reset()
-                p, iters, problem = self._solve(depth, p0, self.settings.init_iterations)
+                p, iters, problem = self._solve(depth, p0, self.settings.init.iterations)
                 if problem is None:
                     break
                 fit = problem.fit_report(p)
@@ -466,10 +460,10 @@ class Tracker:
         # the blob's own mask: a wrong hypothesis must not cut the hand at its wrist
         obs = make_observation(depth, est.mask, self.intr)
         scored = []
-        for p0 in init.hypotheses(self.model, est, self.scale, self.settings.init_closed):
+        for p0 in init.hypotheses(self.model, est, self.scale, self.settings.init.closed):
             self.opt.reset()
             # the palm alone first: fingers that start open stay open until the palm sits
-            p, iters, problem = self._solve(depth, p0, self.settings.init_iterations // 2, obs,
+            p, iters, problem = self._solve(depth, p0, self.settings.init.iterations // 2, obs,
                                             active=_PALM_ONLY)
             if problem is None:
                 continue
@@ -488,27 +482,27 @@ class Tracker:
         # a long solve from open fingers is chaotic: from the same start one ends at 5 mm, the
         # next (another draw of samples) at 28 mm. While the best fit is still doubtful, the
         # next hypotheses by palm-only fit get their long solve too
-        extra = [sp for sp in scored if not any(sp is f for f in finalists)][:self.settings.init_retries]
+        extra = [sp for sp in scored if not any(sp is f for f in finalists)][:self.settings.init.retries]
         best, long_solves = None, 0
         for _, p0 in finalists + extra:
             if long_solves >= len(finalists) and not self._is_doubtful(best[0]):
                 break
             self.opt.reset()
-            p, iters, problem = self._solve(depth, p0, 2 * self.settings.init_iterations, obs)
+            p, iters, problem = self._solve(depth, p0, 2 * self.settings.init.iterations, obs)
             long_solves += 1
             fit = problem.fit_report(p)
             if best is None or fit.badness < best[0].badness:
                 best = (fit, p, problem)
-        total = (len(scored) * (self.settings.init_iterations // 2)
-                 + 2 * long_solves * self.settings.init_iterations)
+        total = (len(scored) * (self.settings.init.iterations // 2)
+                 + 2 * long_solves * self.settings.init.iterations)
         fit, p, problem = best
         # then settled on its own segmentation, cut at its wrist: the blob's keeps the forearm,
         # which pulls the hand up the arm (a fast take's first frame: the whole hand 17 mm
         # down the arm, 21 mm off; settled, 4 mm); kept if it fits the blob better
         q, own = p, None
-        for _ in range(self.settings.init_settle):
+        for _ in range(self.settings.init.settle):
             self.opt.reset()
-            q, iters, settled = self._solve(depth, q, self.settings.init_iterations, near=True)
+            q, iters, settled = self._solve(depth, q, self.settings.init.iterations, near=True)
             total += iters
             if settled is None:
                 break
@@ -531,27 +525,3 @@ def recentred(model: HandModel, p: np.ndarray, old_scale: float, new_scale: floa
     out = np.array(p, float)
     out[:3] += (old_scale - new_scale) * (kinematics.keypoints(model, p) - p[:3]).mean(0)
     return out
-
-
-def track_take(take, model: HandModel, settings: TrackerSettings | None = None, **kw):
-    """Track every frame of a `Take`, streaming: yields one FrameResult per frame (see
-    `run_tracker` for the keywords)."""
-    return run_tracker(Tracker(model, take.intrinsics, settings), take, **kw)
-
-
-def run_tracker(tracker: Tracker, take, *, init_params=None, init_keypoints=None,
-                init_frame: int = 0, progress=None, should_stop=None):
-    """Track every frame of a `Take` with `tracker` (made for its intrinsics), streaming:
-    yields one FrameResult per frame; the tracker holds the calibration afterwards
-    (`Tracker.calibrated_model`). `progress(i, n, result)` is called after each frame;
-    `should_stop()` ends early."""
-    n = len(take)
-    for frame in take.frames():
-        if frame.index == init_frame and (init_params is not None or init_keypoints is not None):
-            tracker.start(init_params=init_params, init_keypoints=init_keypoints)
-        result = tracker.track(frame.depth, frame.error)
-        if progress is not None:
-            progress(frame.index, n, result)
-        yield result
-        if should_stop is not None and should_stop():
-            return

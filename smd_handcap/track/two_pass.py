@@ -33,32 +33,13 @@ directly: joint angles and palm translation as numbers, the palm rotation as rot
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..model import dofs, kinematics
 from .settings import FrameResult, TrackerSettings
-from .tracker import Tracker, run_tracker
-
-
-class _Reversed:
-    """A take's frames in reverse order (index j is the take's frame n − 1 − j)."""
-
-    def __init__(self, take):
-        self._take = take
-        self.intrinsics = take.intrinsics
-
-    def __len__(self) -> int:
-        return len(self._take)
-
-    def frames(self):
-        n = len(self._take)
-        for j in range(n):
-            frame = next(self._take.frames(n - 1 - j, n - j))
-            yield replace(frame, index=j)
-
+from .tracker import Tracker
 
 BACKWARD_SHARE = 0.5        # the backward pass's iterations per frame, of the forward pass's
 
@@ -68,45 +49,14 @@ def per_pass_settings(settings: TrackerSettings | None = None) -> TrackerSetting
     tracker's) with half its iterations per frame (rounded up); the backward pass's follow
     from them (`backward_settings`)."""
     settings = settings or TrackerSettings()
-    return replace(settings, iterations=max(1, (settings.iterations + 1) // 2))
+    return settings.changed(solve__iterations=max(1, (settings.solve.iterations + 1) // 2))
 
 
 def backward_settings(forward: TrackerSettings) -> TrackerSettings:
     """The backward pass's settings: the forward pass's with calibration off (its hand is
     the forward pass's calibrated one) and BACKWARD_SHARE of its iterations (rounded up)."""
-    return replace(forward, calibrate_frames=0,
-                   iterations=max(1, math.ceil(BACKWARD_SHARE * forward.iterations)))
-
-
-def track_take_both_ways(take, model, settings: TrackerSettings | None = None, **kw) -> list[FrameResult]:
-    """Both passes over a `Take` and their per-frame mean (see `run_both_ways`): forward
-    with half of `settings`' iterations per frame (`per_pass_settings`), backward with
-    fewer (`backward_settings`)."""
-    return run_both_ways(Tracker(model, take.intrinsics, per_pass_settings(settings)), take, **kw)
-
-
-def run_both_ways(forward: Tracker, take, *, progress=None, should_stop=None, init_keypoints=None,
-                  init_frame: int = 0) -> list[FrameResult]:
-    """`forward` (made for the take's intrinsics; with `per_pass_settings` for the usual
-    budget) through the `Take`, a second tracker back from its last pose (`backward_tracker`),
-    and the per-frame mean (list of FrameResult in take order; `seconds` and
-    `iterations` are the two passes' sums; `forward` holds the calibration afterwards).
-    `progress(i, 2n, result)` counts both passes' frames; `should_stop()` ends early: a stop
-    in the backward pass keeps the forward results of the frames it did not reach.
-    `init_keypoints (21,3)` m at `init_frame`: the forward pass starts there (`run_tracker`)."""
-    n = len(take)
-    ahead = list(run_tracker(forward, take, should_stop=should_stop, init_keypoints=init_keypoints,
-                             init_frame=init_frame,
-                             progress=None if progress is None else (lambda i, _, r: progress(i, 2 * n, r))))
-    if len(ahead) < n:
-        return ahead
-    backward = backward_tracker(forward, ahead, take.intrinsics)
-    behind = list(run_tracker(backward, _Reversed(take), should_stop=should_stop,
-                              progress=None if progress is None else
-                              (lambda j, _, r: progress(n + j, 2 * n, r))))[::-1]
-    out = list(ahead[:n - len(behind)])
-    out += [combine(f, b, forward) for f, b in zip(ahead[n - len(behind):], behind)]
-    return out
+    return forward.changed(calibration__size_frames=0,
+                           solve__iterations=max(1, math.ceil(BACKWARD_SHARE * forward.solve.iterations)))
 
 
 CLEARLY_WORSE = 1.3    # a pass whose rms residual is this many times the other's gives way

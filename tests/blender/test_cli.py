@@ -79,7 +79,7 @@ def test_solve_both_ways_keeps_the_mean_of_two_passes(scene, ext, synth_take):
     from smd_handcap.track.tracker import TrackerSettings
     assert bpy.ops.smd_handcap.import_take(directory=str(synth_take)) == {"FINISHED"}
     arm = blender_env.builtin_hand()
-    settings = TrackerSettings(iterations=10)
+    settings = TrackerSettings().changed(solve__iterations=10)
     forward = solve.solve_all(bpy.context, 'AUTO', settings=settings)
     ahead = solve.get_result(arm)["params"].copy()
     steps = []
@@ -94,8 +94,8 @@ def test_solve_both_ways_keeps_the_mean_of_two_passes(scene, ext, synth_take):
     assert "both ways" in job.summary() and len(forward.done) == FRAMES
     # the forward pass half the frame's iterations, the backward pass fewer (two_pass.py),
     # the caller's settings as they were
-    assert job.tracker.settings.iterations == 5 and job._back.settings.iterations == 3
-    assert settings.iterations == 10 and forward.tracker.settings.iterations == 10
+    assert job.tracker.settings.solve.iterations == 5 and job.solve.backward.settings.solve.iterations == 3
+    assert settings.solve.iterations == 10 and forward.tracker.settings.solve.iterations == 10
     stopped = solve.SolveJob(bpy.context, 'AUTO', settings=settings, both_ways=True)
     for _ in range(FRAMES + 2):
         stopped.step()

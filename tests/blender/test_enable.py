@@ -13,15 +13,19 @@ def test_preferences_start_from_the_core_defaults(ext):
     prefs = bpy.context.preferences.addons[ext.__name__].preferences
     core = ext.smd_handcap.track.settings.TrackerSettings()
     settings = ext.operators.preferences.tracker_settings(bpy.context)
-    for field in ("points_per_phalanx", "palm_points", "iterations", "stochastic", "seed",
-                  "calibrate_digits"):
-        assert getattr(prefs, field) == getattr(core, field), field
-    assert abs(prefs.mu - core.mu) < 1e-6 and abs(prefs.lam - core.lam) < 1e-6
-    core_fields = dataclasses.asdict(core)
-    assert {k: v for k, v in dataclasses.asdict(settings).items() if k not in ("mu", "lam")} == \
-        {k: v for k, v in core_fields.items() if k not in ("mu", "lam")}
+    prefs_module = ext.operators.preferences
+    for pref, key in prefs_module.FIELDS.items():
+        if pref not in ("mu", "lam"):
+            assert getattr(prefs, pref) == core.get(key), pref
+    assert abs(prefs.mu - core.solve.mu) < 1e-6 and abs(prefs.lam - core.solve.lam) < 1e-6
+    fields = dataclasses.asdict(settings)
+    for name in ("mu", "lam"):              # float32 in Blender's properties
+        assert abs(fields["solve"].pop(name) - getattr(core.solve, name)) < 1e-6
+    expected = dataclasses.asdict(core)
+    expected["solve"].pop("mu"), expected["solve"].pop("lam")
+    assert fields == expected
     prefs.calibrate_digits = 0
     try:
-        assert ext.operators.preferences.tracker_settings(bpy.context).calibrate_digits == 0
+        assert prefs_module.tracker_settings(bpy.context).calibration.digit_frames == 0
     finally:
-        prefs.calibrate_digits = core.calibrate_digits
+        prefs.calibrate_digits = core.calibration.digit_frames

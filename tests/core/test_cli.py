@@ -85,7 +85,7 @@ def test_track_writes_the_documented_result(tracked, take):
         meta = json.loads(str(z["meta"]))
         errors, lost = z["errors"].tolist(), z["lost"]
     assert meta["take"] == str(take.resolve()) and meta["complete"] is True
-    assert meta["settings"]["optimiser"] == "smd"
+    assert meta["settings"]["solve"]["optimiser"] == "smd"
     # every lost frame says why and names its file; kept frames carry no error
     for i, (e, is_lost) in enumerate(zip(errors, lost)):
         assert (e.startswith(f"{i:06d}.png: ") if is_lost else e == ""), (i, e)
@@ -112,8 +112,8 @@ def test_track_prints_progress_and_summary(take, tmp_path, capsys):
     with np.load(tmp_path / "r.npz") as z:
         meta = json.loads(str(z["meta"]))
         assert z["iterations"].dtype.kind == "i" and (z["iterations"][z["lost"]] >= 0).all()
-    assert meta["settings"]["stochastic"] is False and meta["settings"]["iterations"] == 5
-    assert meta["settings"]["seed"] == 3 and meta["settings"]["calibrate_digits"] == 0
+    assert meta["settings"]["sampling"]["stochastic"] is False and meta["settings"]["solve"]["iterations"] == 5
+    assert meta["settings"]["seed"] == 3 and meta["settings"]["calibration"]["digit_frames"] == 0
 
 
 def _init_file(path, frame, kps):
@@ -233,7 +233,7 @@ def test_save_hand_then_track_with_it(take, tmp_path, capsys):
                  "--iterations", "5", "--quiet"]) == 0
     with np.load(again) as z:
         assert np.all(z["scale"] == 1.0)
-        assert json.loads(str(z["meta"]))["settings"]["calibrate_frames"] == 0
+        assert json.loads(str(z["meta"]))["settings"]["calibration"]["size_frames"] == 0
     assert main(["track", str(take), "--out", str(out), "--save-hand", str(out)]) == 1
     _one_line_error(capsys, "--save-hand", "same file")
 
@@ -248,7 +248,7 @@ def test_track_solves_both_ways_by_default(take, tmp_path, capsys):
         assert z["keypoints"].shape == (FRAMES, 21, 3)
         meta = json.loads(str(z["meta"]))
         assert meta["both_ways"] is True
-        assert meta["settings"]["iterations"] == 5
+        assert meta["settings"]["solve"]["iterations"] == 5
         assert meta["iterations_per_pass"] == {"forward": 3, "backward": 2}
         solved = z["iterations"][1:-1]            # not the passes' first frames (their starts)
         assert solved.max() <= 3 + 2, solved      # the passes share the frame's iterations

@@ -107,7 +107,8 @@ def test_tracker_votes_digit_lengths_once_the_size_is_known(model, tmp_path):
     # 6 vote frames: with 4, a digit's third vote (it needs 3) came and went with tracking changes
     synth.synth_take(tmp_path, "tap", frames=10, width=320, height=240, seed=1, digit_scale=LONG_INDEX)
     take = Take.open(tmp_path)
-    tracker = Tracker(model, take.intrinsics, TrackerSettings(calibrate_frames=2, calibrate_digits=6))
+    tracker = Tracker(model, take.intrinsics, TrackerSettings().changed(calibration__size_frames=2,
+                                                                        calibration__digit_frames=6))
     for frame in take.frames():
         tracker.track(frame.depth)
     assert len(tracker._scale_estimates) == 2 and len(tracker._digit_estimates) == 6
@@ -126,7 +127,8 @@ def test_tracker_votes_digit_lengths_once_the_size_is_known(model, tmp_path):
     np.testing.assert_allclose(tracker.model.keypoint_rest,
                                model.scaled(1.0, tracker.digit_scale).keypoint_rest)
     assert tracker.base_model is model
-    off = Tracker(model, take.intrinsics, TrackerSettings(calibrate_frames=2, calibrate_digits=0))
+    off = Tracker(model, take.intrinsics,
+                  TrackerSettings().changed(calibration__size_frames=2, calibration__digit_frames=0))
     for frame in take.frames(0, 4):
         off.track(frame.depth)
     assert off.model is model and not off._digit_estimates
@@ -137,7 +139,8 @@ def test_a_hand_seen_from_the_back_does_not_vote(model, tmp_path):
     from smd_handcap.track import init
     synth.synth_take(tmp_path, "behind", frames=6, width=320, height=240, seed=1)
     take = Take.open(tmp_path)
-    tracker = Tracker(model, take.intrinsics, TrackerSettings(calibrate_frames=2, calibrate_digits=3))
+    tracker = Tracker(model, take.intrinsics,
+                      TrackerSettings().changed(calibration__size_frames=2, calibration__digit_frames=3))
     for frame in take.frames():
         r = tracker.track(frame.depth)
     assert not init.palm_faces_camera(model, r.params)

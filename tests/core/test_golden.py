@@ -10,8 +10,8 @@ import pytest
 from smd_handcap import synth
 from smd_handcap.io.take import Take
 from smd_handcap.model.default_hand import default_hand
-from smd_handcap.track.tracker import TrackerSettings, track_take
-from smd_handcap.track.two_pass import track_take_both_ways
+from smd_handcap.track.session import track_take, track_take_both_ways
+from smd_handcap.track.settings import TrackerSettings
 
 pytestmark = pytest.mark.slow      # tracks whole takes: left out by `make test-fast`
 
@@ -34,7 +34,7 @@ def solve_case(root: Path, name: str) -> dict:
     out = root / name
     synth.synth_take(out, motion, frames=FRAMES, width=320, height=240, seed=7, **kw)
     take = Take.open(out)
-    settings = TrackerSettings(seed=seed)
+    settings = TrackerSettings().changed(seed=seed)
     init = {}
     if start:
         init = {"init_keypoints": np.load(out / "gt.npz")["keypoints"][0]}

@@ -11,7 +11,8 @@ from smd_handcap.model import dofs, kinematics
 from smd_handcap.model.default_hand import default_hand
 from smd_handcap.synth.sensor import SensorModel
 from smd_handcap.track import init
-from smd_handcap.track.tracker import Tracker, TrackerSettings, recentred, track_take
+from smd_handcap.track.session import track_take
+from smd_handcap.track.tracker import Tracker, TrackerSettings, recentred
 
 pytestmark = pytest.mark.slow      # tracks whole takes: left out by `make test-fast`
 
@@ -30,7 +31,7 @@ def mean_error_mm(results, gt):
 
 def test_tracks_from_the_true_start_pose(grasp_take):
     take, gt = grasp_take
-    res = list(track_take(take, default_hand(), TrackerSettings(calibrate_frames=0),
+    res = list(track_take(take, default_hand(), TrackerSettings().changed(calibration__size_frames=0),
                           init_params=gt["params"][0]))
     assert not any(r.lost for r in res)
     assert mean_error_mm(res, gt) < 5.0
@@ -52,7 +53,7 @@ def test_init_keypoints_start_the_track(grasp_take):
 
 def test_bad_frame_in_the_middle_is_lost_and_tracking_recovers(grasp_take):
     take, gt = grasp_take
-    tracker = Tracker(default_hand(), take.intrinsics, TrackerSettings(calibrate_frames=0))
+    tracker = Tracker(default_hand(), take.intrinsics, TrackerSettings().changed(calibration__size_frames=0))
     tracker.start(init_params=gt["params"][0])
     out = []
     for i in range(6):
@@ -76,7 +77,7 @@ def test_hand_size_calibration_moves_towards_the_person(tmp_path):
     synth.synth_take(path, "tap", frames=10, width=320, height=240, hand_scale=1.1, seed=1)
     take, gt = Take.open(path), np.load(path / "gt.npz")
     # start from the true joint angles and wrist, on the model's own (smaller) hand
-    res = list(track_take(take, default_hand(), TrackerSettings(calibrate_frames=10),
+    res = list(track_take(take, default_hand(), TrackerSettings().changed(calibration__size_frames=10),
                           init_params=gt["params"][0]))
     assert res[-1].scale > 1.05
 
@@ -100,7 +101,7 @@ def test_the_first_frames_of_a_smaller_hand_stay_on_it(tmp_path):
     path = tmp_path / "small"
     synth.synth_take(path, "behind", frames=6, width=320, height=240, hand_scale=0.9, seed=0)
     take, gt = Take.open(path), np.load(path / "gt.npz")
-    res = list(track_take(take, default_hand(str(gt["side"])), TrackerSettings(seed=1)))
+    res = list(track_take(take, default_hand(str(gt["side"])), TrackerSettings().changed(seed=1)))
     kp = np.stack([r.keypoints for r in res])
     off = np.linalg.norm((kp - gt["keypoints"]).mean(1), axis=-1) * 1000      # (F,) mm
     assert res[-1].scale < 0.95
@@ -113,7 +114,7 @@ def test_the_thumb_is_held_at_the_last_pose_it_was_seen_in():
     objective holds a hidden thumb there)."""
     model, intr = default_hand(), Intrinsics.default(320, 240)
     poses = synth.motion_params("behind", 90, intr.fps)[10:31]
-    tracker = Tracker(model, intr, TrackerSettings(calibrate_frames=0))
+    tracker = Tracker(model, intr, TrackerSettings().changed(calibration__size_frames=0))
     tracker.start(init_params=poses[0])
     results = [tracker.track(synth.render_frame(model, p, intr)) for p in poses]
     assert not any(r.lost for r in results)
@@ -122,14 +123,15 @@ def test_the_thumb_is_held_at_the_last_pose_it_was_seen_in():
     assert kept and 0 < kept[-1] < len(results) - 1      # seen for a while, then out of sight
     obs = tracker._segment(synth.render_frame(model, poses[-1], intr), results[-1].params)[0]
     problem = tracker._problem(obs)
-    assert problem.hold.pose is held and problem.hold.w == TrackerSettings().thumb_hold > 0
+    assert problem.hold.pose is held and problem.hold.w == TrackerSettings().objective.thumb_hold > 0
 
 
 def test_every_optimiser_runs_the_same_loop(grasp_take):
     take, gt = grasp_take
-    for name, extra in (("gd", {}), ("bfgs", {}), ("powell", dict(iterations=1)),
-                        ("apf", dict(iterations=2, optimiser_settings=dict(particles=40, layers=2)))):
-        s = TrackerSettings(optimiser=name, calibrate_frames=0, **({"iterations": 10} | extra))
+    for name, extra in (("gd", {}), ("bfgs", {}), ("powell", dict(solve__iterations=1)),
+                        ("apf", dict(solve__iterations=2, solve__optimiser_settings=dict(particles=40, layers=2)))):
+        s = TrackerSettings().changed(solve__optimiser=name, calibration__size_frames=0,
+                                      **({"solve__iterations": 10} | extra))
         tracker = Tracker(default_hand(), take.intrinsics, s)
         tracker.start(init_params=gt["params"][0])
         r = tracker.track(take.read(0))
@@ -249,16 +251,16 @@ def test_a_doubtful_initial_fit_gets_more_long_solves():
     long solves end doubtful (the better 70 mm off); the next hypothesis by palm-only fit
     gets a long solve too and finds the hand. (Which frame shows this moves with any change
     to the random draws: a long solve from open fingers is chaotic, which is the point.)"""
-    assert _first_frame_error("fast", 60, 4, TrackerSettings(init_retries=0, seed=2)) > 0.04
-    assert _first_frame_error("fast", 60, 4, TrackerSettings(init_retries=2, seed=2)) < 0.02
+    assert _first_frame_error("fast", 60, 4, TrackerSettings().changed(init__retries=0, seed=2)) > 0.04
+    assert _first_frame_error("fast", 60, 4, TrackerSettings().changed(init__retries=2, seed=2)) < 0.02
 
 
 def test_the_initial_fit_is_settled_on_its_own_segmentation():
     """The fast motion's first frame: on the blob's segmentation, which keeps the forearm,
     every hypothesis ends with the whole hand ~17 mm down the arm; solves on the pose's own
     segmentation (cut at its wrist) take it back (noise seed 1, tracker seed 1: 20 -> 4 mm)."""
-    assert _first_frame_error("fast", 90, 1, TrackerSettings(init_settle=0, seed=1)) > 0.015
-    assert _first_frame_error("fast", 90, 1, TrackerSettings(init_settle=2, seed=1)) < 0.008
+    assert _first_frame_error("fast", 90, 1, TrackerSettings().changed(init__settle=0, seed=1)) > 0.015
+    assert _first_frame_error("fast", 90, 1, TrackerSettings().changed(init__settle=2, seed=1)) < 0.008
 
 
 def test_palm_side_of_a_pose():
@@ -285,7 +287,7 @@ def test_size_cost_is_least_at_the_true_size(size):
     p = synth.motion_params("tap", 1)[0]
     depth = _noisy_frame(model, p, intr, size)
     for robust in (0.02, None):                    # the paper's pure form has a size cost too
-        tracker = Tracker(model, intr, TrackerSettings(robust=robust))
+        tracker = Tracker(model, intr, TrackerSettings().changed(objective__robust=robust))
         problem = tracker._problem(tracker._segment(depth, p)[0])
         cost = [size_cost(problem, p, s) for s in (size - 0.05, size, size + 0.05)]
         assert cost[1] < min(cost[0], cost[2])
@@ -304,7 +306,7 @@ def test_a_size_vote_from_a_pose_fitted_at_the_model_size(size):
     from smd_handcap.fit.calibration import fit_size, size_cost, size_profile
     model, intr = default_hand(), Intrinsics.default(320, 240)
     p = synth.motion_params("behind", 90)[3]
-    tracker = Tracker(model, intr, TrackerSettings(calibrate_frames=0))
+    tracker = Tracker(model, intr, TrackerSettings().changed(calibration__size_frames=0))
     q, _, problem = tracker._solve(_noisy_frame(model, p, intr, size), p, iterations=60, finish=True)
     grid = 1.0 + np.linspace(-0.15, 0.15, 31)
     at_q = grid[np.argmin([size_cost(problem, q, s) for s in grid])]
@@ -325,7 +327,8 @@ def test_a_track_fitted_back_to_front_is_corrected(tmp_path):
     p0[dofs.PARAM_INDEX["palm_ry"]] += np.pi
     errors = {}
     for doubt in (0, 3):
-        res = list(track_take(take, default_hand(), TrackerSettings(calibrate_frames=0, doubt_frames=doubt),
+        res = list(track_take(take, default_hand(), TrackerSettings().changed(calibration__size_frames=0,
+                                                                              doubt__frames=doubt),
                               init_params=p0))
         errors[doubt] = [float(np.linalg.norm(r.keypoints - k, axis=1).mean()) for r, k in zip(res, gt["keypoints"])]
         assert not any(r.lost for r in res)
@@ -348,12 +351,12 @@ def test_second_opinion_turns_a_lagging_palm_back(frame, noise, turn_deg):
     errors = {}
     for turn in (0.0, 20.0):
         # (the blob alone, without its extra long solves and settling, which come near it)
-        tracker = Tracker(model, intr, TrackerSettings(calibrate_frames=0, doubt_turn=turn, init_retries=0,
-                                                       init_settle=0))
+        tracker = Tracker(model, intr, TrackerSettings().changed(calibration__size_frames=0, doubt__turn=turn,
+                                                                 init__retries=0, init__settle=0))
         obs = tracker._segment(depth, wrong)[0]
         problem = tracker._problem(obs)
         problem.last_fit = problem.fit_report(wrong)
-        tracker.params, tracker._doubt = wrong, tracker.settings.doubt_frames - 1   # 3rd doubtful frame
+        tracker.params, tracker._doubt = wrong, tracker.settings.doubt.frames - 1   # 3rd doubtful frame
         q, _, _ = tracker._second_opinion(depth, wrong, 0, problem)
         errors[turn] = np.linalg.norm(kinematics.keypoints(model, q) - truth, axis=1).mean()
     assert np.linalg.norm(kinematics.keypoints(model, wrong) - truth, axis=1).mean() > 0.015
@@ -370,7 +373,7 @@ def test_a_given_start_that_fails_its_first_frame_is_recovered_from():
     moved = p.copy()
     moved[0] += 0.12
     rng = np.random.default_rng(0)
-    tracker = Tracker(model, intr, TrackerSettings(calibrate_frames=0))
+    tracker = Tracker(model, intr, TrackerSettings().changed(calibration__size_frames=0))
     tracker.start(init_params=p)
     first = tracker.track(SensorModel().apply(synth.render_frame(model, moved, intr), rng))
     second = tracker.track(SensorModel().apply(synth.render_frame(model, p, intr), rng))
@@ -380,7 +383,7 @@ def test_a_given_start_that_fails_its_first_frame_is_recovered_from():
 
 def test_prediction_keeps_more_of_the_palm_speed_than_the_digits():
     tracker = Tracker(default_hand(), Intrinsics.default(160, 120),
-                      TrackerSettings(prediction=0.5, prediction_palm=0.8))
+                      TrackerSettings().changed(motion__digits=0.5, motion__palm=0.8))
     tracker.previous = np.zeros(dofs.N_PARAMS)
     tracker.params = np.full(dofs.N_PARAMS, 0.02)          # within every limit, after the step too
     step = tracker._predict() - tracker.params
@@ -422,7 +425,7 @@ def test_convergence_rule_copes_with_iterations_it_was_not_shown():
     tracker = Tracker(default_hand(), Intrinsics.default(160, 120))
     stop = tracker._convergence()
     p = np.zeros(dofs.N_PARAMS)
-    window = tracker.settings.drift_window
+    window = tracker.settings.solve.drift_window
     assert not any(stop(20 + i, p, 0.0) for i in range(window))     # history too short
     assert stop(20 + window, p, 0.0)                                 # then: no drift, stop
     moving = tracker._convergence()
@@ -435,8 +438,8 @@ def test_tracking_frames_are_finished_by_the_polish_steps(grasp_take):
     take, gt = grasp_take
     runs = {}
     for steps in (0, 2):
-        runs[steps] = list(track_take(take, default_hand(), TrackerSettings(calibrate_frames=0, polish_steps=steps),
-                                      init_params=gt["params"][0]))
+        settings = TrackerSettings().changed(calibration__size_frames=0, solve__polish_steps=steps)
+        runs[steps] = list(track_take(take, default_hand(), settings, init_params=gt["params"][0]))
     assert not any(r.lost for r in runs[0] + runs[2])
     p0 = np.stack([r.params for r in runs[0]])
     p2 = np.stack([r.params for r in runs[2]])
@@ -455,7 +458,8 @@ def test_a_fists_thumb_stays_curled_when_started_there():
     errors = []
     for seed in range(3):
         depth = SensorModel().apply(synth.render_frame(model, p, intr), np.random.default_rng(seed))
-        tracker = Tracker(model, intr, TrackerSettings(seed=seed, calibrate_frames=0, calibrate_digits=0))
+        tracker = Tracker(model, intr, TrackerSettings().changed(
+            seed=seed, calibration__size_frames=0, calibration__digit_frames=0))
         tracker.start(init_params=p)
         errors.append(np.rad2deg(tracker.track(depth).params[ip] - p[ip]))
     assert abs(np.mean(errors)) < 10.0

@@ -1,4 +1,5 @@
-"""Takes solved both ways: the reversed take, the mean of two poses, the combined results."""
+"""Takes solved both ways (track/session.py, two_pass.py): the mean of two poses, the combined
+results, a solve stopped and resumed."""
 from dataclasses import replace
 
 import numpy as np
@@ -8,17 +9,10 @@ from smd_handcap import synth
 from smd_handcap.io.take import Take
 from smd_handcap.model import dofs, kinematics
 from smd_handcap.model.default_hand import default_hand
+from smd_handcap.track.session import TakeSolve, run_tracker, track_take_both_ways
 from smd_handcap.track.settings import FrameResult
 from smd_handcap.track.tracker import Tracker, TrackerSettings
-from smd_handcap.track.two_pass import (
-    _Reversed,
-    backward_settings,
-    combine,
-    mean_pose,
-    per_pass_settings,
-    run_both_ways,
-    track_take_both_ways,
-)
+from smd_handcap.track.two_pass import backward_settings, combine, mean_pose, per_pass_settings
 
 pytestmark = pytest.mark.slow      # tracks whole takes: left out by `make test-fast`
 
@@ -32,11 +26,28 @@ def take(tmp_path_factory):
     return Take.open(out)
 
 
-def test_reversed_take_streams_the_frames_backwards(take):
-    frames = list(_Reversed(take).frames())
-    assert [f.index for f in frames] == list(range(FRAMES))
-    assert [f.path for f in frames] == take.frame_paths[::-1]
-    np.testing.assert_array_equal(frames[0].depth, take.read(FRAMES - 1))
+def test_a_solve_goes_forward_then_back_over_every_frame(take):
+    solve = TakeSolve(take, default_hand(), SETTINGS)
+    steps = [solve.step() for _ in range(solve.total)]
+    assert solve.finished and solve.total == 2 * FRAMES
+    assert [s.index for s in steps] == list(range(FRAMES)) + list(range(FRAMES))[::-1]
+    assert [s.direction for s in steps] == ["forward"] * FRAMES + ["backward"] * FRAMES
+    with pytest.raises(StopIteration):
+        solve.step()
+
+
+def test_a_solve_stopped_and_resumed_is_the_solve_in_one_go(take):
+    """Steps taken in bursts (the modal operator's timer ticks) give the same results to the
+    bit as a run in one go."""
+    whole = TakeSolve(take, default_hand(), SETTINGS).run()
+    bursts = TakeSolve(take, default_hand(), SETTINGS)
+    while not bursts.finished:
+        for _ in range(3):
+            if not bursts.finished:
+                bursts.step()
+    for a, b in zip(whole, bursts.results):
+        np.testing.assert_array_equal(a.params, b.params)
+        np.testing.assert_array_equal(a.keypoints, b.keypoints)
 
 
 def test_mean_pose_averages_rotations_not_angles():
@@ -71,21 +82,20 @@ def test_a_lost_pass_gives_way(take):
         np.testing.assert_array_equal(combine(f, b, tracker).params, good.params)
 
 
-SETTINGS = TrackerSettings(iterations=10, calibrate_frames=0)
+SETTINGS = TrackerSettings().changed(solve__iterations=10, calibration__size_frames=0)
 
 
 @pytest.fixture(scope="module")
 def alone(take):
     """The forward pass by itself (the tracker is deterministic for a seed)."""
-    from smd_handcap.track.tracker import run_tracker
     return list(run_tracker(Tracker(default_hand(), take.intrinsics, SETTINGS), take))
 
 
 def test_both_ways_combines_two_passes(take, alone):
     forward = Tracker(default_hand(), take.intrinsics, SETTINGS)
     seen = []
-    res = run_both_ways(forward, take, progress=lambda i, n, r: seen.append((i, n)))
-    assert len(res) == FRAMES and [i for i, _ in seen] == list(range(2 * FRAMES))
+    res = TakeSolve(take, tracker=forward).run(progress=lambda i, n, step: seen.append((i, n)))
+    assert len(res) == FRAMES and [i for i, _ in seen] == list(range(1, 2 * FRAMES + 1))
     assert {n for _, n in seen} == {2 * FRAMES}
     for r in res:        # keypoints are the calibrated hand's at the combined pose
         np.testing.assert_allclose(r.keypoints, forward.keypoints(r.params), atol=1e-12)
@@ -101,7 +111,7 @@ def test_a_stop_in_the_backward_pass_keeps_the_forward_frames(take, alone):
         calls.append(1)
         return len(calls) >= FRAMES + 3         # 3 frames into the backward pass
 
-    res = run_both_ways(Tracker(default_hand(), take.intrinsics, SETTINGS), take, should_stop=stop)
+    res = TakeSolve(take, tracker=Tracker(default_hand(), take.intrinsics, SETTINGS)).run(should_stop=stop)
     assert len(res) == FRAMES
     for r, a in zip(res[:FRAMES - 3], alone):   # not reached going back: the forward results
         np.testing.assert_array_equal(r.params, a.params)
@@ -109,15 +119,15 @@ def test_a_stop_in_the_backward_pass_keeps_the_forward_frames(take, alone):
 
 
 def test_the_passes_share_the_frames_iterations(take):
-    assert per_pass_settings(TrackerSettings(iterations=32)).iterations == 16
-    assert per_pass_settings(TrackerSettings(iterations=7)).iterations == 4       # rounded up
-    assert per_pass_settings(TrackerSettings(iterations=1)).iterations == 1
-    assert backward_settings(TrackerSettings(iterations=16)).iterations == 8
-    assert backward_settings(TrackerSettings(iterations=3)).iterations == 2       # rounded up
-    assert backward_settings(TrackerSettings(iterations=1)).iterations == 1
-    assert backward_settings(TrackerSettings(calibrate_frames=10)).calibrate_frames == 0
-    settings = TrackerSettings(iterations=12, calibrate_frames=0, doubt_frames=0)
-    assert per_pass_settings(settings).calibrate_frames == 0 and settings.iterations == 12
+    assert per_pass_settings(TrackerSettings().changed(solve__iterations=32)).solve.iterations == 16
+    assert per_pass_settings(TrackerSettings().changed(solve__iterations=7)).solve.iterations == 4       # rounded up
+    assert per_pass_settings(TrackerSettings().changed(solve__iterations=1)).solve.iterations == 1
+    assert backward_settings(TrackerSettings().changed(solve__iterations=16)).solve.iterations == 8
+    assert backward_settings(TrackerSettings().changed(solve__iterations=3)).solve.iterations == 2       # rounded up
+    assert backward_settings(TrackerSettings().changed(solve__iterations=1)).solve.iterations == 1
+    assert backward_settings(TrackerSettings().changed(calibration__size_frames=10)).calibration.size_frames == 0
+    settings = TrackerSettings().changed(solve__iterations=12, calibration__size_frames=0, doubt__frames=0)
+    assert per_pass_settings(settings).calibration.size_frames == 0 and settings.solve.iterations == 12
     res = track_take_both_ways(take, default_hand(), settings)
     solved = [r.iterations for r in res[1:-1]]   # the passes' first frames are their starts
     assert max(solved) <= 6 + 3 and min(solved) >= 2, solved
