@@ -5,7 +5,7 @@ Per frame: predict (damped constant velocity), segment the hand around the predi
 build the frame's observation, minimise with the chosen optimiser (SMD by default; its
 adapted step sizes carry over from frame to frame), check the fit. A frame whose residual
 or coverage is bad is marked lost and the next one starts from the depth blob again.
-Its settings, and what each was measured to do, are in settings.py.
+Its settings are in settings.py, why each has its value in docs/tuning.md.
 """
 from __future__ import annotations
 
@@ -107,8 +107,7 @@ class Tracker:
         self.frame += 1
         self._moved = np.zeros(3)         # the wrist moved by a size change (_calibrate)
         if depth is not None and self.stride > 1:
-            # a copy, not a strided view: every per-frame map is then made from contiguous
-            # rows (640x480 takes ~1 ms a frame faster, the same numbers)
+            # a copy, not a strided view: every per-frame map is then made from contiguous rows
             depth = np.ascontiguousarray(depth[::self.stride, ::self.stride])
         if depth is None or not np.any(depth > 0):
             return self._lost(t0, error or "no depth in frame")
@@ -250,8 +249,7 @@ class Tracker:
     @property
     def _sizing(self) -> bool:
         """Fewer size votes than `size_frames`, unless the last `settled_votes` all lie
-        within `settled_spread` of their median (each vote costs a size search, ~40 ms: a
-        settled size need not be voted on further)."""
+        within `settled_spread` of their median (a settled size need not be voted on further)."""
         votes, c = self._scale_estimates, self.settings.calibration
         if len(votes) >= c.size_frames:
             return False
@@ -307,10 +305,9 @@ class Tracker:
         deterministic, on every visible model point and hand-pixel pairs (the stochastic
         45-point objective is too noisy to separate size from pose). Only a clearly tracked
         frame votes; the scale is the median of the votes. Then, with the size fixed and if
-        asked for (`calibrate_digits`), each digit's length (`_digit_vote`): voted on
-        alongside the size, at poses fitted with a hand of the wrong size, a 0.9x hand's
-        fingers came out 5 % long (and right at its true poses). Returns p, its wrist moved
-        if the size changed (`recentred`)."""
+        asked for (`digit_frames`), each digit's length (`_digit_vote`): voted on alongside
+        the size, at poses fitted with a hand of the wrong size, the lengths came out wrong.
+        Returns p, its wrist moved if the size changed (`recentred`)."""
         c = self.settings.calibration
         fit = problem.fit_report(p)
         if not (fit.rms < c.vote_rms and fit.explained > c.vote_explained):
@@ -337,11 +334,11 @@ class Tracker:
     def _digit_vote(self, problem, p) -> None:
         """Each digit's length refined with the pose at p (`refine_digits`), kept for the
         digits straight enough and seen enough to show it (a finger curling away from the
-        camera comes out short: 0.85 for a true 1.0) and not stopped at a limit; a digit's
+        camera comes out short) and not stopped at a limit; a digit's
         length is the median of its votes once it has `digit_min_votes`. Only a hand whose
         palm faces the camera votes: seen from the back, fingers bending away show their
-        tips at a grazing angle, and the lengths came out up to 6 % short (back-of-hand
-        takes 4.2 -> 6.2 mm with those votes); a frame that does not vote still counts."""
+        tips at a grazing angle, and the lengths came out short; a frame that does not vote
+        still counts."""
         s = self.settings
         if not init.palm_faces_camera(self.model, p):
             self._digit_estimates.append({})
@@ -479,9 +476,8 @@ class Tracker:
         finalists = [next((sp for sp in scored if init.palm_faces_camera(self.model, sp[1]) == side), None)
                      for side in (True, False)]
         finalists = [f for f in finalists if f is not None]
-        # a long solve from open fingers is chaotic: from the same start one ends at 5 mm, the
-        # next (another draw of samples) at 28 mm. While the best fit is still doubtful, the
-        # next hypotheses by palm-only fit get their long solve too
+        # a long solve from open fingers is chaotic: while the best fit is still doubtful,
+        # the next hypotheses by palm-only fit get their long solve too
         extra = [sp for sp in scored if not any(sp is f for f in finalists)][:self.settings.init.retries]
         best, long_solves = None, 0
         for _, p0 in finalists + extra:
@@ -497,8 +493,7 @@ class Tracker:
                  + 2 * long_solves * self.settings.init.iterations)
         fit, p, problem = best
         # then settled on its own segmentation, cut at its wrist: the blob's keeps the forearm,
-        # which pulls the hand up the arm (a fast take's first frame: the whole hand 17 mm
-        # down the arm, 21 mm off; settled, 4 mm); kept if it fits the blob better
+        # which pulls the hand up the arm; kept if it fits the blob better
         q, own = p, None
         for _ in range(self.settings.init.settle):
             self.opt.reset()
@@ -516,10 +511,8 @@ class Tracker:
 def recentred(model: HandModel, p: np.ndarray, old_scale: float, new_scale: float) -> np.ndarray:
     """params (26,) p with the wrist moved so that the hand, resized from `old_scale` to
     `new_scale` (about the wrist, as everywhere), keeps its keypoints' centroid in place.
-    The data fixes the middle of the hand, not its wrist: a 0.9x hand's first frame, fitted
-    at 1.0, had its fingers on the data and its wrist 22 mm down the arm; shrunk about that
-    wrist, the whole hand then sat 18 mm low for 6 frames (back-of-hand take, 0.9x: 4 of 6
-    tracker seeds under 95 % of frames < 20 mm, none with this)."""
+    The data fixes the middle of the hand, not its wrist: shrunk about a wrist fitted at the
+    old size, the whole hand sat low for frames."""
     if new_scale == old_scale:
         return p
     out = np.array(p, float)

@@ -55,3 +55,14 @@ def test_the_check_sees_a_relative_import_of_the_operators(tmp_path):
     core.parent.mkdir(parents=True)
     core.write_text("from ...operators import bake\nfrom .. import model\nimport bpy\n")
     assert imported(core, tmp_path) == {"operators", "smd_handcap", "bpy"}
+
+
+def test_the_public_api_names_resolve_to_their_modules():
+    import importlib
+
+    import smd_handcap
+    for name in smd_handcap.__all__:
+        module = importlib.import_module(f"smd_handcap.{smd_handcap._PUBLIC[name]}")
+        assert getattr(smd_handcap, name) is getattr(module, name), name
+    with pytest.raises(AttributeError):
+        smd_handcap.no_such_name
