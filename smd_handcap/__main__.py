@@ -3,8 +3,8 @@ import os
 import sys
 
 # One BLAS thread unless told otherwise: the tracker's products are small (81x64), threads
-# only spin on them (a 90-frame take: the same wall time, 2x the CPU time), and a pipeline
-# runs one take per core. Set before NumPy is first imported; an explicit setting wins.
+# only spin on them, and a pipeline runs one take per core. Set before NumPy is first
+# imported; an explicit setting wins.
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 

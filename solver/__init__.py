@@ -34,11 +34,7 @@ SMD (smd.py) — Bray et al. 2005 §4, iteration order of §4.5
   iteration; applied to a, not the step, so eqs. 11–16 stay exact), a within
   [1e-10, 1e6]·a_0 (no underflow in eq. 21, no runaway), non-finite E/g/Hv -> step back,
   halve a, zero v.
-* λ default 1.0 (paper). Measured (iterations to |x − x*|∞ < acc): Fig. 7 valley λ=1: 26,
-  0.99: 26, 0.9: 29; noisy valley (3 seeds) λ=1: 19/24/23, 0.99: 19/25/23, 0.9: 21/28/26;
-  Rosenbrock to tol 1e-9: 15183 / 14744 / 15694. No λ was unstable, and over 2000 noisy
-  iterations the error around x* was the same, so λ=0.99 buys nothing here; 1.0 stays.
-  Raw eq. 14 (normalize_mu=False, μ=0.09) needs 104–112 iterations on the noisy valley.
+* λ default 1.0 (paper); 0.99 measured no better (docs/tuning.md).
 * State: a (and its reference a_0, G) persist across `minimize` calls — one call per video
   frame — and v is reset per call unless keep_v=True. `reset()` forgets them.
 * Cost: one `evaluate(p_i, v_i)` per iteration + one `values` for the final E.

@@ -10,9 +10,8 @@ Diffusion (`diffusion=`): 'covariance' (default; Deutscher & Reid 2005) draws fr
 alpha × the weighted particle covariance (+ a floor of min_spread·param_scale), so the cloud
 adapts to correlated and ill-conditioned directions; 'schedule' (Deutscher 2000) uses an
 isotropic std spread · shrink^(m+1) · param_scale, shrink defaulting to sqrt(alpha)
-(covariance schedule P_m ∝ α_M···α_m P_0). On the 6-D test problem (10 seeds, 300
-particles, 12 layers, spread 1) the max error was 0.05 mean / 0.10 worst for 'covariance'
-against 0.13 / 0.20 for 'schedule'. The first layer always uses `spread` around p0.
+(covariance schedule P_m ∝ α_M···α_m P_0). 'covariance' measured better than 'schedule'
+on the 6-D test problem (docs/tuning.md). The first layer always uses `spread` around p0.
 Everything is vectorised over particles; there is no per-particle Python loop.
 """
 from __future__ import annotations

@@ -60,8 +60,8 @@ class SMD:
                    jitters with the sample set by a factor of 2-3, never 10; a step-size
                    runaway that hits the step cap in a limit cycle shows as E up 100-fold.
                    If E is still that high back at the best iterate, the objective moved
-                   under it (a problem's visibility pass), and that E is the new reference:
-                   taken back again and again, the steps shrank 4^-6 in a frame, for good.
+                   under it (a problem's visibility pass), and that E is the new reference
+                   (taken back again and again, the steps would shrink for good).
       keep_v:      also carry v over between calls. Default False: a new call is a new
                    frame, v describes how the *previous* frame's p depended on a.
 

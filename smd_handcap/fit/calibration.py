@@ -8,9 +8,8 @@ with the pose fitted anew at each (`size_profile`). With given keypoints the siz
 their wrist-to-MCP spans instead (`keypoint_scale`).
 
 Why not a search over the size at the tracked pose: that pose was fitted at the current
-size, so the search found the current size again (a 1.1x hand seen from the back voted 1.00,
-its fingers curled a little more to make up the length). And the size cost is taken with
-care for two biases it had (`size_cost`).
+size, so the search found the current size again (its fingers curled a little more to make
+up the length). And the size cost is taken with care for two biases it had (`size_cost`).
 """
 from __future__ import annotations
 
@@ -75,8 +74,7 @@ def size_cost(problem: DepthProblem, p: np.ndarray, scale: float) -> float:
     pixels from their nearest visible model point's tangent plane (data -> model), m².
     Measured to the plane, not to the point: the distance to the nearest of the pool's
     sparse points has a floor that grows with the hand (its points spread out), and was
-    most of the cost (25 of 28 mm² at the true pose of a 1.1x hand; to the plane 4 mm²,
-    the true size then costs least, as it did not before). Leaves `problem.scale` as it was."""
+    most of the cost; to the plane the true size costs least. Leaves `problem.scale` as it was."""
     saved = problem.scale
     posed, idx, normals = _size_set(problem, p, scale)
     problem.scale = saved
@@ -163,8 +161,8 @@ def size_profile(problem: DepthProblem, p: np.ndarray, scale: float, span: float
                  iterations: int = 3):
     """(scale, params): the best of scale · (1 − span, 1, 1 + span), each with the pose
     fitted at that size (`fit_size`, the size held), moved to the vertex of the parabola
-    through their `size_cost`s. Gauss-Newton on pose and size together stops ~1-2 % short
-    of the size (12 takes: 0.9x voted 0.87-0.90, 1.1x 1.07-1.09); this profile does not."""
+    through their `size_cost`s. Gauss-Newton on pose and size together stops short
+    of the size; this profile does not."""
     grid = np.clip(scale * np.array([1 - span, 1.0, 1 + span]), *SCALE_LIMITS)
     fits = [fit_size(problem, p, s, iterations, fit_scale=False)[1] for s in grid]
     cost = np.array([size_cost(problem, q, s) for q, s in zip(fits, grid)])
@@ -181,11 +179,8 @@ def refine_digits(problem: DepthProblem, p: np.ndarray, digit_scale: dict, base:
     finger takes up the hand pixels beyond its old tip). `problem`'s model and pool are
     `base` and `base_pool` stretched by `digit_scale`; they are put back.
     A digit's length moves every point on it away from its base (posed), so its Jacobian
-    column is share × (x − base) / length. Known limit: the true lengths are a minimum
-    (started there they stay), but from 1.0 a noise-free frame's 1.1 index stops at 1.03–1.04
-    (the hand pixels beyond a short index's tip are nearer the longer middle finger, and
-    pair with it), while a 0.92 little finger comes out 0.90–0.95. Measuring the data pairs
-    along the model's normals instead moved the minimum (1.1 -> 1.06)."""
+    column is share × (x − base) / length. Known limit: a digit longer than the model's
+    stops short where a longer neighbour takes its tip's pixels (docs/tuning.md)."""
     saved = problem.model, problem.pool
     ds = dict(digit_scale)
     pose = np.array(p, float)

@@ -2,21 +2,17 @@
 objective over one fixed point set.
 
 SMD on 45 points drawn anew every iteration (§3.4) ends in the noise of its own sampling:
-on a matched back-of-hand take the solved poses explained the frame clearly worse than the
-true ones (FitReport.badness 2.0-2.5 against 1.1-1.5 in frames with every finger straight,
-keypoints 3-5 mm off). A step over every visible model point (evenly thinned to `points`)
-and `pairs` hand pixels, fixed for the finish, takes the pose the rest of the way: no
-sampling noise, and the 26x26 Gauss-Newton system the SMD iterations only approximate
-solved outright. It is the same objective: the priors, the crossing and collision terms keep
-their weights, because the data points together weigh as much as one iteration's sample
-set (`DepthProblem.gauss_newton_system`).
+the solved poses explained the frame clearly worse than the true ones. A step over every
+visible model point (evenly thinned to `points`) and `pairs` hand pixels, fixed for the
+finish, takes the pose the rest of the way: no sampling noise, and the 26x26 Gauss-Newton
+system the SMD iterations only approximate solved outright. It is the same objective: the
+priors, the crossing and collision terms keep their weights, because the data points
+together weigh as much as one iteration's sample set (`DepthProblem.gauss_newton_system`).
 
 The thumb is left as SMD solved it. Seen from the back it is mostly hidden, its
 deterministic data term then small against the other digits' (SMD's sampler gives it its
 own quota of points whatever its share), and finished along with the rest it curled into
-the palm's shadow and stayed there (a 0.9x back-of-hand take: 99 -> 46 % of frames under
-20 mm; 12 + 12 takes x 3 seeds, all digits 94.4 % under 20 mm mismatched, the long
-fingers only 97.1 %).
+the palm's shadow and stayed there (docs/tuning.md).
 """
 from __future__ import annotations
 
@@ -26,8 +22,7 @@ from ..model import dofs
 from .calibration import dense_visibility
 from .objective import DepthProblem
 
-POINTS = 150        # visible model points at most (every k-th): all of them fitted the tuning
-                    #   takes better (2.75 vs 3.03 mm), mismatched no better, 3 ms a frame slower; 100 worse
+POINTS = 150        # visible model points at most (every k-th)
 PAIRS = 100         # hand pixels paired with the model (the solve's own 20 over-fit)
 DAMPING = 1e-2      # Levenberg-Marquardt: times the diagonal; ×10 after a step that does not pay
 _FINISHED = ~np.isin(np.arange(dofs.N_PARAMS), dofs.digit_params("thumb"))   # (26,) bool

@@ -5,25 +5,15 @@ Where the depth hardly shows a joint (fingers curling away behind the back of th
 thumb out of sight) the tracker follows it late: the priors and the motion prediction hold
 the pose while the data pulls weakly. Run backward through time it is late the other way,
 so the mean of the two passes is nearer the truth than either; where one pass fits
-clearly worse, the other is kept (12 tuning takes x 3 tracker seeds: forward 3.41 mm,
-both ways 2.61 mm, frames with the worst keypoint under 20 mm 97.2 -> 98.8 %; 12
-mismatched hands x 3 seeds 4.06 -> 3.04 mm, 95.8 -> 99.0 %). It is not causal: for takes
-already recorded (the default for them: the CLI's `track`, the Blender solve), not for live
-tracking (`track --forward`, the forward pass alone).
+clearly worse, the other is kept. It is not causal: for takes already recorded (the
+default for them: the CLI's `track`, the Blender solve), not for live tracking
+(`track --forward`, the forward pass alone).
 
 The forward pass gets half the frame's iteration budget (`per_pass_settings`), the backward
 pass BACKWARD_SHARE of that (`backward_settings`, 16 + 8 by default): two short passes fit
 better than one long one, and the backward pass, started from the forward pass's last pose
-with the hand it calibrated, needs fewer still. The benchmark's takes at 320x240, 90
-frames, forward at 32 against both ways (mean mm / % frames under 20 mm): at 16 + 16, 3
-tracker seeds, the 12 mismatched hands 3.09 / 96.7 -> 2.49 / 99.9 (the worst take 73.3 ->
-97.8 %), the 4 matched 2.45 / 99.6 -> 2.22 / 100, median 30 -> 38 ms a frame (at 32 + 32
-~60 ms). Backward at 12, 10, 8 iterations (mismatched 6, 6, 3 seeds; matched 3, 6, 3):
-mismatched 2.58 / 99.9, 2.57 / 99.9, 2.55 / 99.9, matched 2.33 / 99.7, 2.38 / 99.9,
-2.42 / 100, no run under 96.7 %: the same within the seeds' spread, and 16 + 8 costs less
-than the forward pass alone at 32. A shorter forward pass is what fails: at 14 + 14 the
-fast takes' forward pass kept losing the hand (more than half their frames re-initialised
-on one seed), at 12 + 12 more often still.
+with the hand it calibrated, needs fewer still. Shorter forward passes lose fast hands
+(docs/tuning.md).
 
 The backward pass uses the forward pass's calibrated hand (`Tracker.calibrated_model`)
 with calibration off, so both passes' parameters describe the same hand and average
@@ -60,8 +50,6 @@ def backward_settings(forward: TrackerSettings) -> TrackerSettings:
 
 
 CLEARLY_WORSE = 1.3    # a pass whose rms residual is this many times the other's gives way
-                       # (12 + 12 takes x 3 seeds: 2.81 -> 2.61 mm and 3.26 -> 3.04 mm, frames
-                       # under 20 mm 97.2 -> 98.8 % and 98.2 -> 99.0 %, against the plain mean)
 
 
 def backward_tracker(forward: Tracker, ahead: list[FrameResult], intrinsics) -> Tracker:
