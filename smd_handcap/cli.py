@@ -303,6 +303,12 @@ def cmd_track(args) -> int:
             lengths = ", ".join(f"{d} {v:.3f}" for d, v in tracker.digit_scale.items())
             print(f"calibrated hand: size {tracker.scale:.3f}, digit lengths {lengths} -> {hand_out}")
     if not args.quiet:
+        print(tracker.calibration_report())
+        reasons = [(i, r.error) for i, r in zip(solve.solved_frames, solve.results) if r.lost]
+        for i, why in reasons[:10]:
+            print(f"frame {i} ({take.frame_paths[i].name}) lost: {why}", file=sys.stderr)
+        if len(reasons) > 10:
+            print(f"... and {len(reasons) - 10} more lost frames (the result's `errors` has each)", file=sys.stderr)
         secs = [row.seconds for row in writer._rows]
         print(f"tracked {len(writer)} frames, lost {lost}, median {1000 * float(np.median(secs)):.0f} ms"
               f" per frame, {len(writer) / max(wall, 1e-9):.1f} fps -> {out}")

@@ -1,7 +1,9 @@
 """Initialisation without help: the hand found in the depth map alone.
 
-The nearest blob is the hand with its forearm. Its principal axis runs along the arm; the
-arm end is the end where the blob leaves the image (else the lower end). One hand length
+The hand is the nearest surface within reach of its nearest points, walking over the surface
+(`hand_region`: the body behind it, joined by the arm, is far along the surface). Its
+principal axis runs along the arm; the arm end is where the region was cut from the rest of
+the blob (else where it leaves the image, else the lower end). One hand length
 from the far end is kept; the palm centre is the deepest point of that region's 2-D
 distance transform, its normal a plane fit around it, and the fingers point away from the
 arm. Hypotheses (palm or back of the hand towards the camera) are tried by the tracker and
@@ -15,6 +17,7 @@ import cv2
 import numpy as np
 
 from ..depth.camera import Intrinsics
+from ..depth.region import continued, surface_distance
 from ..model import dofs, kinematics
 from ..model.hand_model import HandModel, palm_normal
 
@@ -46,8 +49,32 @@ def nearest_blob(depth: np.ndarray, depth_range: float = 0.35) -> np.ndarray:
     return band & (labels == int(np.argmax(hits * (stats[:, cv2.CC_STAT_AREA] > 30))))
 
 
-def estimate_from_blob(depth: np.ndarray, intr: Intrinsics, hand_length: float) -> BlobEstimate | None:
+REACH = 3.0          # hand lengths over the surface from the nearest points: a hand and a forearm
+                     #   (the torso lies an upper arm further)
+HAND_REACH = 1.3     # hand lengths: of a region cut from a body, the hand with a little forearm
+
+
+def hand_region(depth: np.ndarray, intr: Intrinsics, hand_length: float):
+    """((H,W) bool the hand with some forearm, (H,W) bool where it was cut from the rest of
+    the nearest blob, the arm's way to the body): the nearest blob's pixels within REACH hand
+    lengths of its nearest points along the surface (depth/region.py) goes on into more
+    surface (a body behind the hand), HAND_REACH of them; else all of them."""
     blob = nearest_blob(depth)
+    if not blob.any():
+        return blob, blob
+    z0 = np.percentile(depth[blob], 0.5)
+    seeds = blob & (depth <= z0 + 0.01)
+    dist = surface_distance(depth, blob, seeds, intr, REACH * hand_length)
+    region = np.isfinite(dist)
+    cut = continued(depth, region, blob)
+    if cut.sum() < 10:             # the surface ends within reach: nothing behind it to cut off
+        return region, np.zeros_like(blob)
+    near = dist <= HAND_REACH * hand_length
+    return near, continued(depth, near, blob)
+
+
+def estimate_from_blob(depth: np.ndarray, intr: Intrinsics, hand_length: float) -> BlobEstimate | None:
+    blob, cut = hand_region(depth, intr, hand_length)
     ys, xs = np.nonzero(blob)
     if len(ys) < 50:
         return None
@@ -58,14 +85,24 @@ def estimate_from_blob(depth: np.ndarray, intr: Intrinsics, hand_length: float) 
     axis = vt[0]
     s = (pts - mean) @ axis
     h, w = depth.shape
+    far = cut[ys, xs]                   # where the region was cut from the body: the arm
     border = (xs <= 1) | (ys <= 1) | (xs >= w - 2) | (ys >= h - 2)
-    if border.any():
+    if far.sum() >= 10:
+        arm_side = np.sign(np.mean(s[far])) or 1.0
+    elif border.any():
         arm_side = np.sign(np.mean(s[border])) or 1.0
     else:  # no arm in view: assume the wrist is the lower end in the image
         arm_side = 1.0 if (np.polyfit(s, ys, 1)[0] > 0) else -1.0
     up = -arm_side * axis
     tip = (pts @ up).max()
     keep = pts @ up >= tip - 1.05 * hand_length
+    if keep.sum() >= 50:
+        # the hand's own axis (a bent wrist turns it from the forearm's), pointing the same way
+        hand = pts[keep]
+        axis = np.linalg.svd(hand - hand.mean(0), full_matrices=False)[2][0]
+        up = axis if axis @ up > 0 else -axis
+        tip = (pts @ up).max()
+        keep = pts @ up >= tip - 1.05 * hand_length
     mask = np.zeros_like(blob)
     mask[ys[keep], xs[keep]] = True
     # the palm is the thickest part of the hand's silhouette

@@ -72,11 +72,16 @@ class CalibrationSettings:
     keep_rms: float = 0.005           # m: a vote (and a digit vote's frame) counts below this,
     keep_coverage: float = 0.8        #   with this share of the model on the hand
     keep_explained: float = 0.85      #   and this share of the hand explained
+    floor_ratio: float = 1.2          # both residual gates at least this many times the take's fit level
 
 
 @dataclass
 class LostSettings:
-    residual_mm: float = 8.0          # rms residual of visible model points above this: lost
+    residual_mm: float = 8.0          # rms residual of visible model points above this: lost,
+    residual_ratio: float = 2.0       #   and above this many times the take's fit level
+    floor_frames: int = 15            # the take's fit level: the median rms of its last frames that
+    floor_max: float = 0.007          #   fit (coverage, explained), m at most (a hand that is not the
+                                      #   model's fits a few mm worse everywhere: its gates follow)
     coverage: float = 0.55            # share of visible model points on hand pixels below this: lost
     explained: float = 0.6            # share of hand pixels within 1 cm of the model below this: lost
 
@@ -84,7 +89,8 @@ class LostSettings:
 @dataclass
 class DoubtSettings:
     frames: int = 3                   # this many doubtful frames in a row: a second opinion (0: never)
-    residual_mm: float = 4.5          # doubtful: rms residual above this,
+    residual_mm: float = 4.5          # doubtful: rms residual above this (and above
+    residual_ratio: float = 1.4       #   this many times the take's fit level),
     explained: float = 0.8            #   or hand pixels explained below this,
     coverage: float = 0.85            #   or less of the visible model on hand pixels than this
     cooldown: int = 10                # doubtful frames before asking again after a lost opinion

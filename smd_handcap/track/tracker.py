@@ -32,6 +32,8 @@ from .settings import FrameResult, TrackerSettings
 __all__ = ["FrameResult", "Tracker", "TrackerSettings"]
 
 _PALM_ONLY = np.arange(dofs.N_PARAMS) < 6
+# a lost frame has no keypoints (its params are the last pose tracked, for continuity)
+LOST_KEYPOINTS = np.full((21, 3), np.nan)
 # one unit per parameter for step sizes and convergence: 1 mm, 1°
 PARAM_SCALE = np.where(dofs.IS_ANGLE, np.deg2rad(1.0), 0.001)
 
@@ -67,6 +69,9 @@ class Tracker:
         self._thumb_pose = None     # (26,) the last tracked pose with the thumb in sight
         self._doubt = 0             # doubtful frames in a row (see _second_opinion)
         self._doubt_needed = self.settings.doubt.frames
+        self._fits: list[float] = []     # rms m of the frames that fit (`fit_level`)
+        self._size_looks: list[float] = []   # rms m of the frames looked at for a size vote
+        self._size_given = False             # the size came with the start pose's keypoints
 
     def _make_optimiser(self):
         s = self.settings
@@ -97,6 +102,7 @@ class Tracker:
         if scale is not None:
             self.scale = float(scale)
             self._scale_estimates = [self.scale] * max(1, self.settings.calibration.size_frames)
+            self._size_given = init_keypoints is not None
         self._start = None if init_params is None else dofs.constrain(np.asarray(init_params, float))
         if self._start is not None:           # the given pose replaces whatever was tracked
             self.params = self.previous = None
@@ -127,7 +133,10 @@ class Tracker:
             return self._lost(t0, "hand not found")
         fit = getattr(problem, "last_fit", None) or problem.fit_report(p)
         rms = fit.rms
-        lost = self._is_lost(fit)
+        why = self._lost_reason(fit)
+        lost = why is not None
+        if not lost and fit.coverage >= self.settings.doubt.coverage and fit.explained >= self.settings.doubt.explained:
+            self._fits.append(rms)
         if lost:
             if self.params is not None:
                 self._last_good = self.params               # a re-initialisation hypothesis
@@ -140,11 +149,10 @@ class Tracker:
             self.previous = self.params + np.pad(self._moved, (0, dofs.N_PARAMS - 3)) \
                 if self.params is not None else p
             self.params = p
-        why = (f"track lost: residual {rms * 1000:.1f} mm, {fit.coverage:.0%} of the model on the "
-               f"hand, {fit.explained:.0%} of the hand explained") if lost else None
         # (the skinning at p if the problem made it there: polish.py's last step)
         skinning = problem.skinning_at(p) if problem.model is self.model else None
-        return FrameResult(params=p, keypoints=self.keypoints(p, skinning), lost=bool(lost),
+        keypoints = LOST_KEYPOINTS.copy() if lost else self.keypoints(p, skinning)
+        return FrameResult(params=p, keypoints=keypoints, lost=bool(lost),
                            seconds=time.perf_counter() - t0, iterations=iters,
                            residual_mm=rms * 1000, scale=self.scale, error=why)
 
@@ -201,20 +209,75 @@ class Tracker:
         return p, iters + more, problem
 
     def _is_doubtful(self, fit) -> bool:
-        s = self.settings
-        return (fit.rms * 1000 > s.doubt.residual_mm or fit.explained < s.doubt.explained
-                or fit.coverage < s.doubt.coverage)
+        d = self.settings.doubt
+        return (fit.rms > self.residual_gate(d.residual_mm / 1000, d.residual_ratio)
+                or fit.explained < d.explained or fit.coverage < d.coverage)
 
     def _is_lost(self, fit) -> bool:
-        s = self.settings
-        return (fit.rms * 1000 > s.lost.residual_mm or fit.coverage < s.lost.coverage
-                or fit.explained < s.lost.explained)
+        return self._lost_reason(fit) is not None
+
+    def _lost_reason(self, fit) -> str | None:
+        """Why `fit` (FitReport) is a lost track, or None."""
+        s = self.settings.lost
+        gate = self.residual_gate(s.residual_mm / 1000, s.residual_ratio)
+        if fit.rms > gate:
+            why = f"residual {fit.rms * 1000:.1f} mm over {gate * 1000:.1f} mm"
+        elif fit.coverage < s.coverage:
+            why = f"{fit.coverage:.0%} of the model on the hand (under {s.coverage:.0%})"
+        elif fit.explained < s.explained:
+            why = f"{fit.explained:.0%} of the hand explained (under {s.explained:.0%})"
+        else:
+            return None
+        return (f"track lost: {why}; residual {fit.rms * 1000:.1f} mm, {fit.coverage:.0%} of the model "
+                f"on the hand, {fit.explained:.0%} of the hand explained")
+
+    @property
+    def fit_level(self) -> float | None:
+        """m: the take's own fit level, the median rms residual of its last frames that fit
+        (`lost.floor_frames`; coverage and explained share as a clear track has them), at most
+        `lost.floor_max`; None before the first such frame. A hand that is not the model (a
+        real one) fits a few mm worse on every frame, right or wrong: the residual gates follow."""
+        s = self.settings.lost
+        fits = self._fits[-s.floor_frames:]
+        return min(float(np.median(fits)), s.floor_max) if fits else None
+
+    def residual_gate(self, absolute: float, ratio: float) -> float:
+        """m: a residual threshold, `absolute` m or `ratio` times the take's fit level."""
+        level = self.fit_level
+        return absolute if level is None else max(absolute, ratio * level)
 
     def keypoints(self, p: np.ndarray, skinning: np.ndarray | None = None) -> np.ndarray:
         """(21,3) keypoints at p for the calibrated hand size (`skinning` at p if known)."""
         kp = (kinematics.keypoints(self.model, p) if skinning is None
               else kinematics.keypoints_from_skinning(self.model, skinning))
         return p[:3] + self.scale * (kp - p[:3])
+
+    def calibration_report(self) -> str:
+        """What calibration found, or why it found nothing (one line per part, for the console)."""
+        c = self.settings.calibration
+        votes = self._scale_estimates
+        if self._size_given:
+            size = f"hand size {self.scale:.3f} from the start pose's keypoints"
+        elif c.size_frames == 0:
+            size = f"hand size {self.scale:.3f} as given (calibration off)"
+        elif votes:
+            size = f"hand size {self.scale:.3f} from {len(votes)} frame votes"
+        elif self._size_looks:
+            gate = self.residual_gate(c.vote_rms, c.floor_ratio)
+            size = (f"hand size not calibrated: no frame fitted well enough to vote (best residual "
+                    f"{min(self._size_looks) * 1000:.1f} mm; a vote needs under {gate * 1000:.1f} mm and "
+                    f"{c.vote_explained:.0%} of the hand explained)")
+        else:
+            size = "hand size not calibrated: no frame was tracked"
+        if c.digit_frames == 0:
+            return size + "; digit lengths as given (calibration off)"
+        counts = {d: len(v) for d, v in self._digit_votes.items()}
+        if not any(counts.values()):
+            why = ("no frame with the palm towards the camera and straight, visible digits fitted well enough"
+                   if votes else "they follow the hand size")
+            return size + f"; digit lengths not calibrated: {why}"
+        lengths = ", ".join(f"{d} {self.digit_scale[d]:.3f} ({counts[d]} votes)" for d in dofs.DIGITS)
+        return size + f"; digit lengths {lengths}"
 
     def calibrated_model(self) -> HandModel:
         """The hand as calibrated so far: the given model resized by the voted hand size and
@@ -230,7 +293,7 @@ class Tracker:
         if self.params is not None:
             self._last_good = self.params       # an unreadable frame: resume from here
         self.previous = self.params = None
-        return FrameResult(params=p.copy(), keypoints=self.keypoints(p), lost=True,
+        return FrameResult(params=p.copy(), keypoints=LOST_KEYPOINTS.copy(), lost=True,
                            seconds=time.perf_counter() - t0, iterations=0,
                            residual_mm=float("nan"), scale=self.scale, error=why)
 
@@ -309,11 +372,14 @@ class Tracker:
         the size, at poses fitted with a hand of the wrong size, the lengths came out wrong.
         Returns p, its wrist moved if the size changed (`recentred`)."""
         c = self.settings.calibration
+        vote_rms, keep_rms = (self.residual_gate(r, c.floor_ratio) for r in (c.vote_rms, c.keep_rms))
         fit = problem.fit_report(p)
-        if not (fit.rms < c.vote_rms and fit.explained > c.vote_explained):
+        if self._sizing:
+            self._size_looks.append(fit.rms)
+        if not (fit.rms < vote_rms and fit.explained > c.vote_explained):
             return p
         if not self._sizing:
-            if fit.rms < c.keep_rms and fit.coverage > c.keep_coverage and fit.explained > c.keep_explained:
+            if fit.rms < keep_rms and fit.coverage > c.keep_coverage and fit.explained > c.keep_explained:
                 self._digit_vote(problem, p)
             return p
         s_new, p_new = fit_size(problem, p, self.scale)
@@ -321,7 +387,7 @@ class Tracker:
         problem.scale = s_new
         good = problem.fit_report(p_new)
         problem.scale = self.scale
-        if good.rms < c.keep_rms and good.coverage > c.keep_coverage and good.explained > c.keep_explained:
+        if good.rms < keep_rms and good.coverage > c.keep_coverage and good.explained > c.keep_explained:
             self._scale_estimates.append(float(np.clip(s_new, *SCALE_LIMITS)))
             old, self.scale = self.scale, float(np.median(self._scale_estimates))
             problem.scale = self.scale

@@ -29,7 +29,7 @@ from scipy.spatial.transform import Rotation
 
 from ..model import dofs, kinematics
 from .settings import FrameResult, TrackerSettings
-from .tracker import Tracker
+from .tracker import LOST_KEYPOINTS, Tracker
 
 BACKWARD_SHARE = 0.5        # the backward pass's iterations per frame, of the forward pass's
 
@@ -56,6 +56,7 @@ def backward_tracker(forward: Tracker, ahead: list[FrameResult], intrinsics) -> 
     """The tracker of the backward pass: `forward`'s calibrated hand, `backward_settings`,
     started at the last pose the forward pass did not lose (else from the depth alone)."""
     backward = Tracker(forward.calibrated_model(), intrinsics, backward_settings(forward.settings))
+    backward._fits = list(forward._fits)                # the take's fit level (Tracker.fit_level)
     start = next((r.params for r in reversed(ahead) if not r.lost), None)
     if start is not None:
         backward.start(init_params=start)
@@ -75,7 +76,8 @@ def combine(f: FrameResult, b: FrameResult, tracker: Tracker) -> FrameResult:
         p = f.params
     else:
         p = mean_pose(f.params, b.params)
-    return FrameResult(params=p, keypoints=tracker.keypoints(p), lost=bool(f.lost and b.lost),
+    lost = bool(f.lost and b.lost)
+    return FrameResult(params=p, keypoints=LOST_KEYPOINTS.copy() if lost else tracker.keypoints(p), lost=lost,
                        seconds=f.seconds + b.seconds, iterations=f.iterations + b.iterations,
                        residual_mm=0.5 * (f.residual_mm + b.residual_mm), scale=tracker.scale,
                        error=f.error if f.lost and b.lost else None)

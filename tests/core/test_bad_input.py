@@ -56,7 +56,8 @@ def _survives(take, tmp_path, *why):
     others = [i for i in range(FRAMES) if i != BAD]
     assert (r["iterations"][others] > 0).all(), r["iterations"]
     assert not r["lost"][:BAD].all() and not r["lost"][BAD + 1:].all(), r["errors"]
-    assert np.isfinite(r["keypoints"]).all()
+    # lost frames have no keypoints (NaN), every other frame has them
+    assert np.isnan(r["keypoints"][r["lost"]]).all() and np.isfinite(r["keypoints"][~r["lost"]]).all()
     return r
 
 

@@ -81,7 +81,7 @@ def test_track_writes_the_documented_result(tracked, take):
             assert z[key].shape == shape, key
         assert z["lost"].dtype == bool
         assert tuple(z["param_names"].tolist()) == dofs.PARAM_NAMES
-        assert np.isfinite(z["keypoints"]).all()
+        assert np.isfinite(z["keypoints"][~z["lost"]]).all() and np.isnan(z["keypoints"][z["lost"]]).all()
         meta = json.loads(str(z["meta"]))
         errors, lost = z["errors"].tolist(), z["lost"]
     assert meta["take"] == str(take.resolve()) and meta["complete"] is True

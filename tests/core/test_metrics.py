@@ -80,14 +80,31 @@ def test_format_score_is_an_aligned_table():
     s = score(gt + 0.010 * _unit((4, 21)), gt, lost=[0, 0, 1, 0])
     text = format_score(s)
     lines = text.splitlines()
-    assert len(lines) == 9
+    assert len(lines) == 10
     rows = [re.match(r"^(\S.*?)\s{2,}(\S+)(?: (mm|%))?$", line) for line in lines]
     assert all(rows), text
     assert len({m.end(2) for m in rows}) == 1, text  # values right-aligned in one column
     values = {m.group(1): m.group(2) for m in rows}
     assert values["frames"] == "4" and values["lost"] == "1"
+    assert values["left out of the errors (lost)"] == "0"        # lost, but with keypoints
     assert values["mean keypoint error"] == "10.0"
     assert values["frames, worst keypoint < 20 mm"] == "100.0"
     assert "-" == dict((m.group(1), m.group(2)) for m in
                        (re.match(r"^(\S.*?)\s{2,}(\S+)", ln) for ln in
                         format_score(score(gt, gt)).splitlines()))["lost"]
+
+
+def test_lost_frames_without_keypoints_are_counted_not_averaged():
+    """A lost frame's keypoints are NaN: left out of the errors, counted as a frame whose
+    worst keypoint is under no threshold; NaN in a frame not marked lost is still refused."""
+    from smd_handcap.eval.metrics import score
+    gt = np.zeros((4, 21, 3))
+    pred = gt + 0.005                                 # ~8.7 mm off everywhere
+    pred[2] = np.nan
+    lost = np.array([False, False, True, False])
+    s = score(pred, gt, lost)
+    assert s["without_keypoints"] == 1 and s["lost"] == 1
+    assert s["mean_mm"] == pytest.approx(5 * np.sqrt(3), rel=1e-9)
+    assert s["under_20mm_pct"] == pytest.approx(75.0)
+    with pytest.raises(ValueError, match="not finite"):
+        score(pred, gt, np.zeros(4, bool))

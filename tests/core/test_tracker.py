@@ -69,7 +69,8 @@ def test_empty_frame_is_lost_not_an_exception(grasp_take):
     take, _ = grasp_take
     tracker = Tracker(default_hand(), take.intrinsics)
     r = tracker.track(np.zeros((240, 320), np.float32))
-    assert r.lost and "no depth" in r.error and np.all(np.isfinite(r.keypoints))
+    assert r.lost and "no depth" in r.error and np.all(np.isnan(r.keypoints))     # no keypoints
+    assert np.all(np.isfinite(r.params))
 
 
 def test_hand_size_calibration_moves_towards_the_person(tmp_path):

@@ -1,0 +1,52 @@
+"""Real RealSense SR305 frames (tests/assets/realdata/sr305, MIT, no ground truth: a start
+pose placed by eye on frame 0): the first frame found without help is the hand, not the body
+behind it, and is not mirrored (the thumb on the little finger's side)."""
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from smd_handcap.io.take import Take
+from smd_handcap.model.default_hand import default_hand
+from smd_handcap.track.tracker import Tracker
+
+pytestmark = pytest.mark.slow
+
+REAL = Path(__file__).resolve().parents[1] / "assets" / "realdata" / "sr305"
+THUMB, TIPS, LITTLE = 4, [8, 12, 16, 20], 20
+
+
+@pytest.fixture(scope="module", params=["sr305_s0_230536", "sr305_s0_231615"])
+def first_frame(request):
+    take = Take.open(REAL / request.param)
+    eye = np.array(json.loads((take.root / "start_pose_by_eye.json").read_text())["keypoints"])
+    result = Tracker(default_hand(), take.intrinsics).track(take.read(0))
+    return request.param, result, eye
+
+
+def test_the_first_real_frame_is_the_hand_and_not_mirrored(first_frame):
+    name, r, eye = first_frame
+    assert not r.lost, r.error
+    kp = r.keypoints
+    tips = np.linalg.norm(kp[TIPS] - eye[TIPS], axis=1).mean()
+    assert tips < 0.025, f"{name}: fingertips {tips * 1000:.0f} mm from the by-eye pose"
+    thumb = np.linalg.norm(kp[THUMB] - eye[THUMB])
+    assert thumb < np.linalg.norm(kp[THUMB] - eye[LITTLE]), f"{name}: mirrored"
+    assert thumb < 0.045, f"{name}: thumb tip {thumb * 1000:.0f} mm from the by-eye pose"
+
+
+def test_the_take_s_fit_level_sets_its_gates():
+    """Gates are the absolute thresholds until frames fit, then follow the take's own level
+    (the median rms of its fitting frames, capped): a real hand that fits a few mm worse than
+    the model on every frame is not called lost for it."""
+    take = Take.open(REAL / "sr305_s0_231615")
+    tracker = Tracker(default_hand(), take.intrinsics)
+    lost = tracker.settings.lost
+    assert tracker.fit_level is None
+    assert tracker.residual_gate(lost.residual_mm / 1000, lost.residual_ratio) == lost.residual_mm / 1000
+    tracker._fits += [0.006, 0.0065, 0.007]
+    assert tracker.fit_level == pytest.approx(0.0065)
+    assert tracker.residual_gate(0.008, 2.0) == pytest.approx(0.013)
+    tracker._fits += [0.02] * 10
+    assert tracker.fit_level == lost.floor_max                    # capped

@@ -1,0 +1,69 @@
+"""The hand region (depth/region.py, track/init.hand_region): geodesic distance over the
+surface, cut at depth jumps, and a hand joined by its arm to a body behind it kept apart
+from the body."""
+import numpy as np
+import pytest
+
+from smd_handcap import synth
+from smd_handcap.depth.camera import Intrinsics
+from smd_handcap.depth.region import continued, surface_distance
+from smd_handcap.model import dofs, kinematics
+from smd_handcap.model.default_hand import default_hand
+from smd_handcap.synth import raster
+from smd_handcap.track import init
+
+INTR = Intrinsics.default(160, 120)
+
+
+def test_distance_runs_over_the_surface_and_stops_at_depth_jumps():
+    depth = np.full((120, 160), 0.5, np.float32)
+    depth[:, 80:] = 0.6                                  # a 10 cm step: two surfaces
+    seeds = np.zeros(depth.shape, bool)
+    seeds[60, 10] = True
+    dist = surface_distance(depth, depth > 0, seeds, INTR, reach=1.0)
+    assert dist[60, 10] == 0.0
+    assert np.isfinite(dist[:, :80]).all() and np.isinf(dist[:, 80:]).all()
+    # on a plane facing the camera, the surface distance is the metric distance
+    metric = (70 - 10) * 0.5 / INTR.fx
+    assert dist[60, 70] == pytest.approx(metric, rel=1e-6)
+    near = surface_distance(depth, depth > 0, seeds, INTR, reach=0.5 * metric)
+    assert np.isinf(near[60, 70]) and np.isfinite(near[60, 12])
+
+
+def _hand_before_body():
+    """A hand with its forearm reaching back to a wall 25 cm behind the palm: one
+    depth-continuous blob (the wall as large as a torso)."""
+    model = default_hand()
+    p = synth.motion_params("grasp", 1)[0]
+    arm = synth.render_frame(model, p, INTR, forearm=True, wall_z=None)
+    hand = synth.render_frame(model, p, INTR, forearm=False, wall_z=None) > 0
+    wrist = kinematics.keypoints(model, p)[0]
+    wall = raster.render_plane(INTR, np.array([0.0, 0.0, wrist[2] + 0.25]), np.array([0.0, 0.0, -1.0]))
+    return model, p, raster.composite(arm, wall), hand, arm > 0
+
+
+def test_a_hand_joined_to_a_body_behind_it_is_found_apart_from_it():
+    model, p, depth, hand, arm = _hand_before_body()
+    blob = init.nearest_blob(depth)
+    assert blob.sum() > 3 * arm.sum()                   # the nearest blob is hand, arm and wall
+    hand_length = float(np.linalg.norm(model.keypoint_rest[dofs.KEYPOINT_NAMES.index("middle_tip")]
+                                       - model.wrist))
+    region, cut = init.hand_region(depth, INTR, hand_length)
+    assert (region & hand).sum() > 0.95 * hand.sum()
+    assert (region & ~arm).sum() < 0.02 * region.sum()              # the wall left out
+    assert not (cut & hand).any()                                   # never on the hand
+    est = init.estimate_from_blob(depth, INTR, hand_length)
+    palm = kinematics.keypoints(model, p)[[0, 5, 9, 13, 17]].mean(0)
+    assert np.linalg.norm(est.centre - palm) < 0.05                 # on the hand, not the wall
+
+
+def test_a_surface_continued_beyond_the_region_is_found_where_it_goes_on():
+    depth = np.full((20, 30), 0.5, np.float32)
+    depth[:, 20:] = 0.8                                   # a step: not a continuation
+    region = np.zeros(depth.shape, bool)
+    region[:, :10] = True
+    mask = depth > 0
+    cont = continued(depth, region, mask)
+    assert cont[:, 9].all() and not cont[:, :9].any()
+    region[:, :20] = True                                 # ends at the step: goes on nowhere
+    assert not continued(depth, region, mask).any()
