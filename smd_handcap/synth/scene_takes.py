@@ -22,7 +22,7 @@ from .real_sensor import RealSensorModel
 from .scenes import SceneTake, scene_poses
 from .varied import random_shape, varied_hand
 
-EVAL_TAKES_VERSION = 1     # bumped when scenes, hands or the sensor change (caches renew)
+EVAL_TAKES_VERSION = 2     # bumped when scenes, hands or the sensor change (caches renew)
 
 
 def make_hand(hand: str, assets_dir) -> OtherHand:

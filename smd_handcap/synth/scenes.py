@@ -43,7 +43,7 @@ _K = dofs.KEYPOINT_NAMES
 _BASE = {
     "desk_top": ((0.0, np.deg2rad(-5), np.pi), (0.0, 0.02, 0.50)),
     "desk_oblique": ((0.0, np.deg2rad(-50), np.pi), (0.0, 0.04, 0.50)),
-    "ego": ((0.0, np.deg2rad(40), np.pi), (0.0, 0.07, 0.40)),
+    "ego": ((0.0, np.deg2rad(-40), np.pi), (0.0, 0.05, 0.40)),
 }
 WOBBLE = 0.3     # share of the motion's own wrist turns kept where a scene sets the palm
 

@@ -1,0 +1,210 @@
+"""The evaluation that is not the tracker's own world (issue 17, item 1).
+
+    .venv/bin/python -m bench.real_bench            # both splits, the real takes, the sensor ablation
+    .venv/bin/python -m bench.real_bench --quick    # 3 scenes per split, 8 frames; the real takes
+
+Every take is tracked as `track` does by default (both ways, `track_take_both_ways`,
+`TrackerSettings()`), from the depth alone and from a start pose (`--init-keypoints`: the
+take's true keypoints on frame 0, or for a real take the pose placed by eye), the built-in
+hand of the take's side as the model.
+
+- Other-hand renders (synth/scene_takes.py): the WebXR glTF hands and procedurally varied
+  hands, each in a scene a real capture has (desk, body, held object, egocentric camera,
+  sleeve, head, second hand, clutter), through the real-sensor artefacts (real_sensor.py),
+  scored against the hand's own joints. Two splits (eval/splits.py): tuning (the tracker's
+  motions, the right WebXR hand, shapes 1-3) and report (new motions, the left WebXR hand,
+  shapes 11-13, other seeds). Tune on the first; the second is the figure to quote.
+- Real frames: tests/assets/realdata/sr305 (two RealSense SR305 takes, MIT, no ground
+  truth): frames lost, the share of frame 0's hand pixels (within 18 mm of the by-eye
+  skeleton) the tracked model explains, residual, ms/frame, frame 0's thumb tip and
+  fingertips against the by-eye pose, mirrored or not.
+- Sensor ablation (full run): the built-in hand in the plain scene with each artefact alone.
+
+Columns: mean = mean keypoint error mm (lost frames included as tracked), <20 = % frames
+whose worst keypoint is under 20 mm, lost = frames called lost, ms med / p95 per frame (both
+passes), res = mean residual mm, expl = % of the hand's pixels within 15 mm of the tracked
+model, mir = % of frames whose thumb tip is nearer the true little fingertip than the true
+thumb tip, scale = the calibrated size. Overlays (tracked skeleton in colour, truth white)
+go to build/eval_overlays/.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from smd_handcap.eval import other_world  # noqa: E402
+from smd_handcap.eval.overlay import overlay  # noqa: E402
+from smd_handcap.eval.splits import QUICK_SCENES, TakeSpec, check_disjoint, split_specs  # noqa: E402
+from smd_handcap.io.take import Take  # noqa: E402
+from smd_handcap.model.default_hand import default_hand  # noqa: E402
+from smd_handcap.synth.real_sensor import RealSensorModel  # noqa: E402
+from smd_handcap.synth.scene_takes import EVAL_TAKES_VERSION, write_eval_take  # noqa: E402
+from smd_handcap.synth.scenes import SCENES  # noqa: E402
+from smd_handcap.synth.sensor import SensorModel  # noqa: E402
+from smd_handcap.track.two_pass import track_take_both_ways  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+ROOT = REPO / "build" / "eval_bench"
+OVERLAYS = REPO / "build" / "eval_overlays"
+ASSETS = REPO / "tests" / "assets" / "webxr-generic-hand"
+REAL = REPO / "tests" / "assets" / "realdata" / "sr305"
+
+
+def eval_take(spec: TakeSpec, sensor: RealSensorModel | None = None, tag: str = "") -> Path:
+    """The take of `spec`, rendered once into build/eval_bench/ (cached per version)."""
+    path = ROOT / f"{spec.name}{tag}_v{EVAL_TAKES_VERSION}"
+    if not (path / "gt.npz").exists():
+        write_eval_take(path, spec, ASSETS, sensor)
+    return path
+
+
+def solve(path: Path, side: str, start: np.ndarray | None):
+    """Both ways, the tracker's defaults; `start` (21,3) m on frame 0 or None."""
+    take = Take.open(path)
+    return take, track_take_both_ways(take, default_hand(side), None, init_keypoints=start)
+
+
+def synthetic_row(path: Path, start: bool, overlay_frames=(0, -1), tag: str = "") -> dict:
+    gt = np.load(path / "gt.npz")
+    side = str(gt["side"])
+    eye = np.array(json.loads((path / "start_pose.json").read_text())["keypoints"]) if start else None
+    take, results = solve(path, side, eye)
+    model = default_hand(side)
+    explained, mirrored = [], []
+    n = len(results)
+    wanted = {i % n for i in overlay_frames}
+    for frame, r in zip(take.frames(), results):
+        rendered = other_world.model_depth(model, r.params, take.intrinsics, r.scale)
+        explained.append(other_world.explained_share(frame.depth, gt["hand_mask"][frame.index], rendered))
+        mirrored.append(other_world.by_eye(r.keypoints, gt["keypoints"][frame.index])["mirrored"])
+        if frame.index in wanted:
+            img = overlay(frame.depth, take.intrinsics, r.keypoints, gt["keypoints"][frame.index],
+                          label=f"{path.name[:40]} f{frame.index} {'start' if start else 'auto'}",
+                          lost=r.lost, scale=2)
+            out = OVERLAYS / "synthetic" / f"{path.name}{tag}_{'start' if start else 'auto'}_f{frame.index:03d}.png"
+            out.parent.mkdir(parents=True, exist_ok=True)
+            cv2.imwrite(str(out), img)
+    row = other_world.summarise(results, gt["keypoints"], explained)
+    row["mirrored_pct"] = float(np.mean(mirrored) * 100)
+    return row
+
+
+HEADER = (f"{'take':52s} {'start':5s} {'mean':>6s} {'<20':>5s} {'lost':>4s} {'ms med':>6s} {'p95':>6s} "
+          f"{'res':>5s} {'expl':>5s} {'mir':>4s} {'scale':>5s}")
+
+
+def fmt(name: str, start: bool, m: dict) -> str:
+    return (f"{name:52s} {'yes' if start else 'no':5s} {m['mean_mm']:6.1f} {m['under20_pct']:5.1f} "
+            f"{m['lost']:4d} {m['ms_median']:6.0f} {m['ms_p95']:6.0f} {m['residual_mm']:5.1f} "
+            f"{m['explained_pct']:5.1f} {m['mirrored_pct']:4.0f} {m['scale']:5.2f}")
+
+
+def split_table(split: str, frames: int, scenes, starts=(False, True)) -> list[dict]:
+    specs = split_specs(split, frames, scenes)
+    print(f"\n{split} split: {len(specs)} takes x {frames} frames, 320x240, hands "
+          f"{', '.join(sorted({s.hand for s in specs}))}; motions {', '.join(sorted({s.motion for s in specs}))}")
+    print(HEADER)
+    rows = []
+    for spec in specs:
+        path = eval_take(spec)
+        for start in starts:
+            m = synthetic_row(path, start)
+            rows.append(dict(m, start=start))
+            print(fmt(f"{spec.scene} {spec.hand} {spec.motion} s{spec.seed}", start, m), flush=True)
+    for start in starts:
+        sub = [r for r in rows if r["start"] == start]
+        print(f"{'  mean over the split':52s} {'yes' if start else 'no':5s} "
+              f"{np.mean([r['mean_mm'] for r in sub]):6.1f} {np.mean([r['under20_pct'] for r in sub]):5.1f} "
+              f"{sum(r['lost'] for r in sub):4d} {np.median([r['ms_median'] for r in sub]):6.0f} "
+              f"{np.median([r['ms_p95'] for r in sub]):6.0f}")
+    return rows
+
+
+def real_table(starts=(False, True), frames: int | None = None):
+    takes = sorted(p for p in REAL.iterdir() if (p / "start_pose_by_eye.json").exists())
+    print(f"\nReal takes ({REAL.relative_to(REPO)}: RealSense SR305, 640x480, no ground truth; "
+          "frame 0 against the pose placed by eye)")
+    print(f"{'take':18s} {'start':5s} {'frames':>6s} {'lost':>4s} {'ms med':>6s} {'p95':>6s} {'res':>5s} "
+          f"{'expl0':>5s} {'thumb0':>6s} {'tips0':>6s} {'mirrored':>8s} {'scale':>5s}")
+    for path in takes:
+        eye = np.array(json.loads((path / "start_pose_by_eye.json").read_text())["keypoints"])
+        for start in starts:
+            take, results = solve(path, "right", eye if start else None)
+            if frames:
+                results = results[:frames]
+            model = default_hand("right")
+            for frame, r in zip(take.frames(), results):
+                if frame.index == 0:
+                    hand = other_world.skeleton_mask(frame.depth, take.intrinsics, eye)
+                    rendered = other_world.model_depth(model, r.params, take.intrinsics, r.scale)
+                    expl0 = other_world.explained_share(frame.depth, hand, rendered)
+                img = overlay(frame.depth, take.intrinsics, r.keypoints, eye if frame.index == 0 else None,
+                              label=f"{path.name} f{frame.index} {'start' if start else 'auto'} "
+                                    f"res {r.residual_mm:.1f} mm", lost=r.lost)
+                out = OVERLAYS / "real" / f"{path.name}_{'start' if start else 'auto'}_f{frame.index:03d}.png"
+                out.parent.mkdir(parents=True, exist_ok=True)
+                cv2.imwrite(str(out), img)
+            m = other_world.summarise(results)
+            e = other_world.by_eye(results[0].keypoints, eye)
+            print(f"{path.name:18s} {'yes' if start else 'no':5s} {m['frames']:6d} {m['lost']:4d} "
+                  f"{m['ms_median']:6.0f} {m['ms_p95']:6.0f} {m['residual_mm']:5.1f} {expl0 * 100:5.1f} "
+                  f"{e['thumb_mm']:6.0f} {e['tips_mm']:6.0f} {'MIRRORED' if e['mirrored'] else 'no':>8s} "
+                  f"{m['scale']:5.2f}", flush=True)
+
+
+ABLATION = {
+    "none (sensor.py's model)": {},
+    "flying pixels": dict(flying_prob=0.3),
+    "ToF multipath": dict(multipath=0.25),
+    "structured-light steps": dict(baseline=0.05),
+    "grazing holes": dict(grazing_deg=72.0),
+    "dark holes": dict(dark_fraction=0.04),
+    "all (RealSensorModel())": None,
+}
+
+
+def ablation(frames: int):
+    """The built-in hand in the plain scene, tap motion, each artefact alone: what each
+    costs the tracker on the hand it was built from."""
+    off = dict(base=SensorModel(), multipath=0.0, flying_prob=0.0, baseline=0.0, grazing_deg=89.9,
+               dark_fraction=0.0)
+    print(f"\nSensor ablation: the built-in hand, plain scene, tap, {frames} frames, no start pose")
+    print(HEADER)
+    for k, (label, on) in enumerate(ABLATION.items()):
+        sensor = RealSensorModel() if on is None else RealSensorModel(**{**off, **on})
+        spec = TakeSpec("ablation", "plain", "builtin:right", "tap", 500, frames)
+        path = eval_take(spec, sensor, tag=f"_a{k}")
+        print(fmt(label, False, synthetic_row(path, False, overlay_frames=(0,), tag="")), flush=True)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help=f"scenes {', '.join(QUICK_SCENES)}, 8 frames")
+    ap.add_argument("--frames", type=int, default=16, help="frames per synthetic take")
+    ap.add_argument("--no-real", action="store_true")
+    ap.add_argument("--splits", default="tuning,report")
+    args = ap.parse_args(argv)
+    t0 = time.time()
+    frames = 8 if args.quick else args.frames
+    scenes = QUICK_SCENES if args.quick else SCENES
+    check_disjoint(split_specs("tuning"), split_specs("report"))
+    for split in args.splits.split(","):
+        split_table(split, frames, scenes)
+    if not args.no_real:
+        real_table()
+    if not args.quick:
+        ablation(12)
+    print(f"\n(evaluation took {time.time() - t0:.0f} s; overlays in {OVERLAYS.relative_to(REPO)}/)")
+
+
+if __name__ == "__main__":
+    main()
