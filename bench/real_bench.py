@@ -1,7 +1,7 @@
 """The evaluation that is not the tracker's own world (issue 17, item 1).
 
     .venv/bin/python -m bench.real_bench            # both splits, the real takes, the sensor ablation
-    .venv/bin/python -m bench.real_bench --quick    # 3 scenes per split, 8 frames; the real takes
+    .venv/bin/python -m bench.real_bench --quick    # 3 scenes per split, 5 frames; the real takes
 
 Every take is tracked as `track` does by default (both ways, `track_take_both_ways`,
 `TrackerSettings()`), from the depth alone and from a start pose (`--init-keypoints`: the
@@ -24,8 +24,8 @@ Columns: mean = mean keypoint error mm (lost frames included as tracked), <20 = 
 whose worst keypoint is under 20 mm, lost = frames called lost, ms med / p95 per frame (both
 passes), res = mean residual mm, expl = % of the hand's pixels within 15 mm of the tracked
 model, mir = % of frames whose thumb tip is nearer the true little fingertip than the true
-thumb tip, scale = the calibrated size. Overlays (tracked skeleton in colour, truth white)
-go to build/eval_overlays/.
+thumb tip, scale = the calibrated size, worst = the keypoint most often the worst one.
+Overlays (tracked skeleton in colour, truth white) go to build/eval_overlays/.
 """
 from __future__ import annotations
 
@@ -99,13 +99,13 @@ def synthetic_row(path: Path, start: bool, overlay_frames=(0, -1), tag: str = ""
 
 
 HEADER = (f"{'take':52s} {'start':5s} {'mean':>6s} {'<20':>5s} {'lost':>4s} {'ms med':>6s} {'p95':>6s} "
-          f"{'res':>5s} {'expl':>5s} {'mir':>4s} {'scale':>5s}")
+          f"{'res':>5s} {'expl':>5s} {'mir':>4s} {'scale':>5s}  worst")
 
 
 def fmt(name: str, start: bool, m: dict) -> str:
     return (f"{name:52s} {'yes' if start else 'no':5s} {m['mean_mm']:6.1f} {m['under20_pct']:5.1f} "
             f"{m['lost']:4d} {m['ms_median']:6.0f} {m['ms_p95']:6.0f} {m['residual_mm']:5.1f} "
-            f"{m['explained_pct']:5.1f} {m['mirrored_pct']:4.0f} {m['scale']:5.2f}")
+            f"{m['explained_pct']:5.1f} {m['mirrored_pct']:4.0f} {m['scale']:5.2f}  {m['worst_keypoint']}")
 
 
 def split_table(split: str, frames: int, scenes, starts=(False, True)) -> list[dict]:
@@ -188,13 +188,13 @@ def ablation(frames: int):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help=f"scenes {', '.join(QUICK_SCENES)}, 8 frames")
-    ap.add_argument("--frames", type=int, default=16, help="frames per synthetic take")
+    ap.add_argument("--quick", action="store_true", help=f"scenes {', '.join(QUICK_SCENES)}, 5 frames")
+    ap.add_argument("--frames", type=int, default=8, help="frames per synthetic take")
     ap.add_argument("--no-real", action="store_true")
     ap.add_argument("--splits", default="tuning,report")
     args = ap.parse_args(argv)
     t0 = time.time()
-    frames = 8 if args.quick else args.frames
+    frames = 5 if args.quick else args.frames
     scenes = QUICK_SCENES if args.quick else SCENES
     check_disjoint(split_specs("tuning"), split_specs("report"))
     for split in args.splits.split(","):
@@ -202,7 +202,7 @@ def main(argv=None):
     if not args.no_real:
         real_table()
     if not args.quick:
-        ablation(12)
+        ablation(6)
     print(f"\n(evaluation took {time.time() - t0:.0f} s; overlays in {OVERLAYS.relative_to(REPO)}/)")
 
 

@@ -7,7 +7,8 @@
 - `by_eye`: a tracked frame's thumb tip and fingertips against keypoints placed by eye, and
   whether its thumb sits on the little finger's side (mirrored);
 - `summarise`: a take's row: mean keypoint error, frames with the worst keypoint < 20 mm,
-  frames lost, ms/frame median and p95, mean residual, mean explained share.
+  the keypoint most often the worst, frames lost, ms/frame median and p95, mean residual,
+  mean explained share.
 All distances in metres inside, millimetres in the returned summaries.
 """
 from __future__ import annotations
@@ -85,7 +86,9 @@ def summarise(results, gt_keypoints: np.ndarray | None = None, explained=None) -
         err = np.full(kp.shape[:2], np.inf)
         if finite.any():
             err[finite] = keypoint_errors(kp[finite], gt_keypoints[:len(results)][finite]) * 1000
-        out.update(mean_mm=float(err[finite].mean()) if finite.any() else float("nan"),
+        worst = np.bincount(err[finite].argmax(1), minlength=21) if finite.any() else np.zeros(21, int)
+        out.update(worst_keypoint=dofs.KEYPOINT_NAMES[int(worst.argmax())],
+                   mean_mm=float(err[finite].mean()) if finite.any() else float("nan"),
                    under20_pct=float(np.mean(err.max(1) < 20) * 100),
                    tips_mm=float(err[finite][:, list(dofs.FINGERTIPS)].mean()) if finite.any() else float("nan"))
     return out
