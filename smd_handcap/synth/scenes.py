@@ -201,7 +201,6 @@ class SceneTake:
         else:
             v, t = raster.cylinder_mesh(wrist + back * 0.012, elbow, r, 1.35 * r, 20)
         layers.append(raster.render_depth(v, t, intr))
-        wall = True
         if "desk_normal" in pr:
             layers.append(render_disc_plane(intr, pr["desk_point"], pr["desk_normal"], pr["desk_centre"], 0.6))
         if self.scene == "body":
@@ -234,8 +233,8 @@ class SceneTake:
             layers.append(raster.render_depth(v, t, intr))
         for v, t in pr.get("things", []):
             layers.append(raster.render_depth(v, t, intr))
-        if wall:
-            layers.append(raster.render_plane(intr, np.array([0.0, 0.0, 1.1]), np.array([0.05, -0.1, -1.0])))
+        # a far wall behind everything (the room)
+        layers.append(raster.render_plane(intr, np.array([0.0, 0.0, 1.1]), np.array([0.05, -0.1, -1.0])))
         depth = raster.composite(*layers)
         mask = (hand > 0) & (np.abs(depth - hand) < 1e-6)
         return depth, mask
