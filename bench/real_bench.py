@@ -46,8 +46,9 @@ from smd_handcap.eval.overlay import overlay  # noqa: E402
 from smd_handcap.eval.splits import QUICK_SCENES, TakeSpec, check_disjoint, split_specs  # noqa: E402
 from smd_handcap.io.take import Take  # noqa: E402
 from smd_handcap.model.default_hand import default_hand  # noqa: E402
+from smd_handcap.synth.eval_motions import any_motion_params  # noqa: E402
 from smd_handcap.synth.real_sensor import RealSensorModel  # noqa: E402
-from smd_handcap.synth.scene_takes import EVAL_TAKES_VERSION, write_eval_take  # noqa: E402
+from smd_handcap.synth.scene_takes import EVAL_TAKES_VERSION, make_hand, write_eval_take  # noqa: E402
 from smd_handcap.synth.scenes import SCENES  # noqa: E402
 from smd_handcap.synth.sensor import SensorModel  # noqa: E402
 from smd_handcap.track.two_pass import track_take_both_ways  # noqa: E402
@@ -106,6 +107,20 @@ def fmt(name: str, start: bool, m: dict) -> str:
     return (f"{name:52s} {'yes' if start else 'no':5s} {m['mean_mm']:6.1f} {m['under20_pct']:5.1f} "
             f"{m['lost']:4d} {m['ms_median']:6.0f} {m['ms_p95']:6.0f} {m['residual_mm']:5.1f} "
             f"{m['explained_pct']:5.1f} {m['mirrored_pct']:4.0f} {m['scale']:5.2f}  {m['worst_keypoint']}")
+
+
+def floor_table(specs):
+    """Per hand of the splits: the built-in hand fitted to its own joints (an open pose),
+    the error no pose can remove (the keypoint-definition and proportion offset)."""
+    print("\nKeypoint-definition floor: the built-in hand (best uniform size) fitted to each hand's "
+          "own joints, open pose (mm)")
+    print(f"{'hand':18s} {'length':>6s} {'size':>5s} {'mean':>5s} {'max':>5s}  at")
+    pose = any_motion_params("tap", 10)[5]
+    for name in sorted({s.hand for s in specs}):
+        hand = make_hand(name, ASSETS)
+        f = other_world.definition_floor(default_hand(hand.side), hand.keypoints(pose))
+        print(f"{name:18s} {hand.hand_length * 1000:6.0f} {f['scale']:5.2f} {f['mean_mm']:5.1f} "
+              f"{f['max_mm']:5.1f}  {f['worst_keypoint']}", flush=True)
 
 
 def split_table(split: str, frames: int, scenes, starts=(False, True)) -> list[dict]:
@@ -197,7 +212,10 @@ def main(argv=None):
     frames = 5 if args.quick else args.frames
     scenes = QUICK_SCENES if args.quick else SCENES
     check_disjoint(split_specs("tuning"), split_specs("report"))
-    for split in args.splits.split(","):
+    splits = args.splits.split(",")
+    if not args.quick:
+        floor_table([s for split in splits for s in split_specs(split, frames)])
+    for split in splits:
         split_table(split, frames, scenes)
     if not args.no_real:
         real_table()

@@ -92,3 +92,20 @@ def summarise(results, gt_keypoints: np.ndarray | None = None, explained=None) -
                    under20_pct=float(np.mean(err.max(1) < 20) * 100),
                    tips_mm=float(err[finite][:, list(dofs.FINGERTIPS)].mean()) if finite.any() else float("nan"))
     return out
+
+
+def definition_floor(model: HandModel, keypoints: np.ndarray, scales=np.linspace(0.8, 1.25, 7)) -> dict:
+    """The error a perfect tracker would still make: `model` (the tracker's hand) resized
+    uniformly to each of `scales` and fitted to another hand's own joints `keypoints (21,3)`
+    m by least squares (kinematics.fit_to_keypoints); the best scale's mean_mm, max_mm and
+    the keypoint where it is largest. Per-digit lengths are not fitted (the tracker
+    calibrates those too), so this is an upper bound of the floor."""
+    best = None
+    for s in scales:
+        m = model.scaled(float(s))
+        err = np.linalg.norm(kinematics.keypoints(m, kinematics.fit_to_keypoints(m, keypoints)) - keypoints,
+                             axis=1) * 1000
+        if best is None or err.mean() < best["mean_mm"]:
+            best = {"scale": float(s), "mean_mm": float(err.mean()), "max_mm": float(err.max()),
+                    "worst_keypoint": dofs.KEYPOINT_NAMES[int(err.argmax())]}
+    return best

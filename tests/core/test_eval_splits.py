@@ -67,3 +67,13 @@ def test_summarise_counts_lost_and_nan_frames():
     assert m["under20_pct"] == pytest.approx(100 / 3)
     assert m["mean_mm"] == pytest.approx(np.mean([np.sqrt(3) * 5, np.sqrt(3) * 50]))
     assert m["ms_median"] == pytest.approx(20.0)
+
+
+def test_definition_floor_is_zero_for_the_same_hand_and_finds_its_size():
+    model = default_hand()
+    p = motion_params("tap", 1)[0]
+    same = other_world.definition_floor(model, kinematics.keypoints(model, p), scales=(0.9, 1.0, 1.1))
+    assert same["scale"] == 1.0 and same["mean_mm"] < 0.5
+    big = model.scaled(1.1, {"index": 1.15})
+    f = other_world.definition_floor(model, kinematics.keypoints(big, p), scales=(0.9, 1.0, 1.1))
+    assert f["scale"] == 1.1 and 0.5 < f["mean_mm"] < 10 and f["worst_keypoint"].startswith("index")
