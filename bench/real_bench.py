@@ -51,7 +51,7 @@ from smd_handcap.synth.real_sensor import RealSensorModel  # noqa: E402
 from smd_handcap.synth.scene_takes import EVAL_TAKES_VERSION, make_hand, write_eval_take  # noqa: E402
 from smd_handcap.synth.scenes import SCENES  # noqa: E402
 from smd_handcap.synth.sensor import SensorModel  # noqa: E402
-from smd_handcap.track.two_pass import track_take_both_ways  # noqa: E402
+from smd_handcap.track.session import track_take_both_ways  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 ROOT = REPO / "build" / "eval_bench"
