@@ -32,11 +32,29 @@ def _poll_mesh(self, obj):
     return obj.type == "MESH"
 
 
+_MODES = [("AUTO", "Auto", "Follow the rig: a control rig or a hand inside a character is "
+                           "retargeted, a lone hand rig with its own skinned mesh is the model"),
+          ("MODEL", "Rig Is the Model", "Track with this rig's own skinned mesh and bake exactly"),
+          ("RETARGET", "Retarget", "Track with the performer's hand (built-in, calibrated) and "
+                                   "retarget the joint rotations onto this rig")]
+_WRISTS = [("AUTO", "Auto", "Relative to the forearm when the hand has a parent bone, else world"),
+           ("RELATIVE", "Relative to Forearm", "The take's wrist motion since its first frame"),
+           ("WORLD", "World", "The wrist's orientation as seen by the camera"),
+           ("NONE", "Fingers Only", "Leave the wrist alone")]
+
+
 class SMDHAND_PG_rig(bpy.types.PropertyGroup):
     bones: CollectionProperty(type=SMDHAND_PG_bone_map)
     side: EnumProperty(name="Side", items=_SIDES, default="AUTO")
     mesh: PointerProperty(name="Skin", type=bpy.types.Object, poll=_poll_mesh,
                           description="The hand's skinned mesh (empty: every mesh the armature deforms)")
+    mode: EnumProperty(name="Use", items=_MODES, default="AUTO",
+                       description="How the rig is used: as the tracker's model, or retargeted")
+    wrist: EnumProperty(name="Wrist", items=_WRISTS, default="AUTO",
+                        description="What the retarget does with the wrist")
+    performer: StringProperty(name="Performer Hand", subtype="FILE_PATH", default="",
+                              description="A saved hand (.npz, track --save-hand) to track with "
+                                          "when retargeting (empty: the built-in hand, calibrated)")
 
 
 def _poll_armature(self, obj):
@@ -169,22 +187,36 @@ class SMDHAND_OT_use_rig(_NeedsRig, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):
+        from . import rig_control
         arm, mesh = rig_objects(context)
         props = arm.smd_handcap_rig
         try:
-            mapping = get_mapping(arm)
-            if not mapping:
-                mapping = auto_map(arm, _side_arg(arm))
-                set_mapping(arm, mapping)
-            model = read_rig(arm, mesh, mapping=mapping, side=_side_arg(arm))
+            mode = rig_control.resolve_mode(arm)
+            if mode == "RETARGET":
+                mapping = rig_control.retarget_mapping(arm, _side_arg(arm))
+                if not rig_control.is_rigify(arm):
+                    set_mapping(arm, mapping)
+                rig_control.check_driven(arm, list(mapping.values()))
+            else:
+                mapping = get_mapping(arm)
+                if not mapping:
+                    mapping = auto_map(arm, _side_arg(arm))
+                    set_mapping(arm, mapping)
+                model = read_rig(arm, mesh, mapping=mapping, side=_side_arg(arm))
+                rig_control.check_driven(arm, list(mapping.values()))
         except (MappingError, ValueError) as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
         if mesh is not None and props.mesh is None:
             props.mesh = mesh
         context.scene.smd_handcap_rig = arm
-        self.report({"INFO"}, f"Using {arm.name!r}: {model.side} hand, {len(model.vertices)} "
-                              f"vertices, {len(model.triangles)} triangles")
+        if mode == "RETARGET":
+            kind = "control rig" if rig_control.is_rigify(arm) else "rig"
+            self.report({"INFO"}, f"Using {arm.name!r}: retargeting onto the {kind}'s "
+                                  f"{mapping['palm']!r} and its fingers")
+        else:
+            self.report({"INFO"}, f"Using {arm.name!r}: {model.side} hand, {len(model.vertices)} "
+                                  f"vertices, {len(model.triangles)} triangles")
         return {"FINISHED"}
 
 
@@ -202,6 +234,10 @@ def draw_mapping(layout, context) -> None:
     col = layout.column(align=True)
     col.label(text=arm.name, icon="ARMATURE_DATA")
     col.prop(props, "side")
+    col.prop(props, "mode")
+    if props.mode != "MODEL":
+        col.prop(props, "wrist")
+        col.prop(props, "performer")
     col.prop(props, "mesh")
     row = layout.row(align=True)
     row.operator(SMDHAND_OT_auto_map.bl_idname, icon="AUTO")

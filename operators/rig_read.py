@@ -112,7 +112,7 @@ def auto_map(armature, side: str | None = None) -> dict:
     return m.bones
 
 
-def _effective_parents(bones, mapping):
+def effective_parents(bones, mapping):
     """Rig parents, inferred when the hand's bones have none (flat glTF rigs): each digit's
     chain is its three mapped bones, with the unmapped bones named after that digit placed
     before them (metacarpals: nearer the wrist than digit1's head) or after them (tips), by
@@ -244,7 +244,7 @@ def read_rig(armature_obj, mesh_obj=None, mapping: dict | None = None,
         if len(mapping) < len(MODEL_BONES):
             mapping = rig_mapping.auto_map_bones(bones, side).bones
     mapping = {m: mapping[m] for m in MODEL_BONES if m in mapping}
-    parents, _ = _effective_parents(bones, mapping)
+    parents, _ = effective_parents(bones, mapping)
     rig_mapping.validate_mapping(bones, mapping, parents)
 
     # ---- rest frames ---------------------------------------------------------------------
@@ -308,6 +308,7 @@ def read_rig(armature_obj, mesh_obj=None, mapping: dict | None = None,
     arm_inv = np.array(arm.matrix_world.inverted(), float)
     all_v, all_t, all_b, all_w = [], [], [], []
     offset = 0
+    finger_weighted = 0
     for ob in meshes:
         if ob.mode == "EDIT":
             ob.update_from_editmode()
@@ -324,6 +325,7 @@ def read_rig(armature_obj, mesh_obj=None, mapping: dict | None = None,
                     if ins:
                         inside[vi] += w
         keep = (inside > 0) | (np.linalg.norm(v - kp[0], axis=1) <= 0.5 * hand_len)
+        finger_weighted += int(np.count_nonzero(dense[keep, 1:].sum(axis=1) > 0))
         none = dense.sum(axis=1) <= 0
         dense[none, 0] = 1.0
         new_index = -np.ones(len(v), int)
@@ -339,6 +341,11 @@ def read_rig(armature_obj, mesh_obj=None, mapping: dict | None = None,
         all_w.append(w4)
         offset += int(keep.sum())
     vertices = np.concatenate(all_v)
+    if finger_weighted == 0:
+        names = ", ".join(repr(ob.name) for ob in meshes[:3])
+        raise MappingError(f"mesh {names} has no vertex groups weighting the fingers of "
+                           f"{arm.name!r}: skin it (Parent > With Automatic Weights), or "
+                           "retarget onto the rig instead of tracking with it")
     if len(vertices) == 0:
         raise MappingError(f"the mesh deformed by {arm.name!r} has no vertices on the hand")
     return hand_model.assemble(

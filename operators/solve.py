@@ -32,73 +32,123 @@ class SolveError(Exception):
     """Solve cannot start; the message is one line for the user."""
 
 
-# ---- the rig as a model ---------------------------------------------------------------------
+# ---- the rig as a model, or the performer's hand for a retarget ---------------------------
 
 def scene_rig(context):
     """The armature the scene tracks with (Use Rig), or None."""
     return getattr(context.scene, "smd_handcap_rig", None)
 
 
-def model_for_rig(arm):
-    """(HandModel, rig_scale (3,)) of an armature, by the rig module's reader."""
-    from . import rig_read
+def performer_hand(arm, side: str | None = None):
+    """The hand that tracks a take to be retargeted onto `arm`: the saved hand chosen on the
+    rig (`smd_handcap_rig.performer`, a HandModel .npz), else the built-in hand of the rig's
+    side (calibrated to the performer by the tracker)."""
+    from ..smd_handcap.model.default_hand import default_hand
+    from ..smd_handcap.model.hand_model import HandModel
+    from . import rig_control
     props = getattr(arm, "smd_handcap_rig", None)
-    mesh = props.mesh if props is not None else None
-    side = props.side.lower() if props is not None and props.side in ("LEFT", "RIGHT") else None
-    return rig_read.read_rig(arm, mesh, side=side), rig_read.rig_scale(arm)
+    path = bpy.path.abspath(props.performer) if props is not None and props.performer else ""
+    if path:
+        try:
+            return HandModel.load(path)
+        except Exception as exc:
+            raise SolveError(f"{path}: not a saved hand ({exc})") from None
+    side = rig_control.stored_side(arm) or side
+    if side is None:
+        try:
+            side = rig_control.rig_side_from_names(rig_control.retarget_mapping(arm, None))
+        except ValueError:
+            side = None
+    return default_hand(side or "right")
 
 
-# ---- results on the armature ----------------------------------------------------------------
+def rig_use(arm, mode: str | None = None, side: str | None = None):
+    """(HandModel that tracks/bakes, rig_scale (3,), mapping {model bone: rig bone}, mode):
+    MODEL: the rig read as the model; RETARGET: the performer's hand and the bones to key."""
+    from . import rig_control, rig_read
+    mode = rig_control.resolve_mode(arm, mode)
+    scale = rig_read.rig_scale(arm)
+    if mode == "MODEL":
+        props = getattr(arm, "smd_handcap_rig", None)
+        mesh = props.mesh if props is not None else None
+        side_ = props.side.lower() if props is not None and props.side in ("LEFT", "RIGHT") else None
+        model = rig_read.read_rig(arm, mesh, side=side_)
+        return model, scale, dict(model.source_bones), mode
+    mapping = rig_control.retarget_mapping(arm, side)
+    model = performer_hand(arm, side or rig_control.rig_side_from_names(mapping))
+    return model, scale, mapping, mode
+
+
+def model_for_rig(arm, mode: str | None = None, side: str | None = None):
+    """(HandModel, rig_scale (3,)) of an armature: the model the take is tracked with (the
+    rig itself, or the performer's hand when the rig is retargeted), rig_control's mode."""
+    model, scale, _, _ = rig_use(arm, mode, side)
+    return model, scale
+
+
+# ---- results on the armature: one per take ----------------------------------------------------
 
 def store_result(arm, take_path: str, frames, params, keypoints, lost, residual, seconds,
-                 camera_world, hand_scale=None, frame_offset: int = 1) -> None:
-    """`frames`: scene frames; `frame_offset`: the scene frame of take frame 0."""
-    arm[RESULT_PROP] = {
-        "frame_offset": int(frame_offset),
-        "take": str(take_path),
-        "take_name": Path(str(take_path)).name,
-        "frames": [int(f) for f in frames],
-        "params": np.asarray(params, float).ravel().tolist(),
-        "keypoints": np.asarray(keypoints, float).ravel().tolist(),
-        "lost": [int(x) for x in lost],
-        "residual_mm": [float(x) for x in residual],
-        "seconds": [float(x) for x in seconds],
-        "camera_world": np.asarray(camera_world, float).ravel().tolist(),
-        "hand_scale": [1.0] * len(frames) if hand_scale is None else [float(x) for x in hand_scale],
-    }
+                 camera_world, hand_scale=None, frame_offset: int = 1, side=None,
+                 mode: str = "MODEL", model: str = "rig") -> None:
+    """Keep a take's result on `arm` (beside the other takes' results) and make it the
+    active one. `frames`: scene frames; `frame_offset`: the scene frame of take frame 0."""
+    from ..smd_handcap.io.result_record import make_record
+    rec = make_record(take_path, frames, params, keypoints, lost, residual, seconds,
+                      camera_world, hand_scale, frame_offset, side=side, mode=mode, model=model)
+    store_record(arm, rec)
 
 
-def get_result(arm) -> dict | None:
-    """The stored result of `arm` as numpy arrays, or None when nothing was solved."""
+def store_record(arm, rec: dict) -> None:
+    takes = _takes(arm)
+    takes[rec["take_name"]] = rec
+    arm[RESULT_PROP] = {"active": rec["take_name"], "takes": takes}
+
+
+def _takes(arm) -> dict:
+    if arm is None or RESULT_PROP not in arm:
+        return {}
+    r = arm[RESULT_PROP]
+    if "takes" not in r:                            # one result (files before many takes)
+        return {str(r["take_name"]): r.to_dict()} if "frames" in r else {}
+    return {k: v.to_dict() if hasattr(v, "to_dict") else v for k, v in r["takes"].items()}
+
+
+def result_takes(arm) -> list:
+    """Names of the takes solved onto `arm`, the active one first."""
+    names = list(_takes(arm))
+    active = active_take(arm)
+    return ([active] if active in names else []) + [n for n in names if n != active]
+
+
+def active_take(arm) -> str | None:
     if arm is None or RESULT_PROP not in arm:
         return None
     r = arm[RESULT_PROP]
-    frames = np.array(list(r["frames"]), int)
-    if len(frames) == 0:
+    return str(r["active"]) if "active" in r else (str(r["take_name"]) if "take_name" in r else None)
+
+
+def set_active_take(arm, name: str) -> None:
+    takes = _takes(arm)
+    if name not in takes:
+        raise KeyError(f"{arm.name!r} has no result for take {name!r}")
+    arm[RESULT_PROP] = {"active": name, "takes": takes}
+
+
+def get_result(arm, take: str | None = None) -> dict | None:
+    """The stored result of `take` (default: the active one) as numpy arrays, or None."""
+    from ..smd_handcap.io.result_record import read_record
+    takes = _takes(arm)
+    name = take or active_take(arm)
+    if name not in takes:
         return None
-    n = len(frames)
-    return {
-        "take": str(r["take"]), "take_name": str(r["take_name"]), "frames": frames,
-        "params": np.array(list(r["params"]), float).reshape(n, dofs.N_PARAMS),
-        "keypoints": np.array(list(r["keypoints"]), float).reshape(n, 21, 3),
-        "lost": np.array(list(r["lost"]), bool),
-        "residual_mm": np.array(list(r["residual_mm"]), float),
-        "seconds": np.array(list(r["seconds"]), float),
-        "camera_world": np.array(list(r["camera_world"]), float).reshape(4, 4),
-        "hand_scale": np.array(list(r.get("hand_scale", [1.0] * n)), float),
-        "frame_offset": int(r.get("frame_offset", 1)),
-    }
+    return read_record(takes[name])
 
 
 def result_to_npz(res: dict, path) -> Path:
     """Write a stored result as the core's result .npz (smd_handcap.io.results), atomically."""
-    from ..smd_handcap.io.results import save_result
-    return save_result(
-        Path(path), keypoints=res["keypoints"], params=res["params"], lost=res["lost"],
-        seconds=res["seconds"], residual_mm=res["residual_mm"], scale=res["hand_scale"],
-        frames=res["frames"] - res["frame_offset"],
-        meta={"take": res["take"], "scene_frames": [int(f) for f in res["frames"]],
-              "source": "smd_handcap Blender"})
+    from ..smd_handcap.io.result_record import save_record_npz
+    return save_record_npz(res, path)
 
 
 # ---- the job ----------------------------------------------------------------------------------
@@ -106,6 +156,9 @@ def result_to_npz(res: dict, path) -> Path:
 def rig_keypoints_camera(arm, model, camera_world) -> np.ndarray:
     """(21,3) keypoints of the rig's current pose in OpenCV camera space, metres."""
     source = model.source_bones or {b: b for b in model.bone_names}
+    if any(source.get(b, b) not in arm.pose.bones for b, _ in dofs.KEYPOINT_SOURCE):
+        from . import rig_control  # retargeting: the performer's hand tracks
+        source = rig_control.retarget_mapping(arm, model.side)
     to_cam = np.linalg.inv(camera_world) @ np.array(arm.matrix_world)
     pts = []
     for bone_name, at in dofs.KEYPOINT_SOURCE:
@@ -244,23 +297,33 @@ class SolveJob:
 
     def store(self):
         if self.done:
+            from . import rig_control
+            mode = rig_control.resolve_mode(self.arm)
             store_result(self.arm, self.take_path, self.done, self.params, self.kps, self.lost,
-                         self.resid, self.secs, self.camera_world, self.scales, self.offset)
+                         self.resid, self.secs, self.camera_world, self.scales, self.offset,
+                         side=self.model.side, mode=mode,
+                         model="rig" if mode == "MODEL" else f"built-in {self.model.side} hand")
 
     def show(self, frame: int):
-        """Move the scene to `frame` and put the rig in that frame's solved pose."""
-        from .bake import pose_channels
+        """Move the scene to `frame` and put the rig in that frame's solved pose (the bake's
+        own channels, in each bone's rotation mode)."""
+        from . import rig_control
+        from .bake import rig_channels
         self.scene.frame_set(frame)
         i = self.done.index(frame)
-        chans = pose_channels(self.arm, self.model, self.params[i][None], self.camera_world,
-                              self.rig_scale, hand_scale=self.scales[i:i + 1])
+        mode = rig_control.resolve_mode(self.arm)
+        mapping = None if mode == "MODEL" else rig_control.retarget_mapping(self.arm, self.model.side)
+        ref = self.params[self.done.index(self.frames[0])][None] if self.frames[0] in self.done \
+            else self.params[i][None]
+        params = np.concatenate([ref, self.params[i][None]])
+        chans = rig_channels(self.arm, self.model, params, mode=mode, mapping=mapping,
+                             camera_world=self.camera_world, rig_scale=self.rig_scale,
+                             hand_scale=np.r_[self.scales[i], self.scales[i]],
+                             wrist=self.arm.smd_handcap_rig.wrist)
         for name, ch in chans.items():
             pb = self.arm.pose.bones[name]
-            if pb.rotation_mode != 'QUATERNION':
-                pb.rotation_mode = 'QUATERNION'
-            pb.location = ch["location"][0]
-            pb.rotation_quaternion = ch["rotation_quaternion"][0]
-            pb.scale = ch["scale"][0]
+            for prop, values in ch.items():
+                setattr(pb, prop, values[-1])
 
     def summary(self, stopped: bool = False) -> str:
         n, lost = len(self.done), int(np.sum(self.lost))

@@ -90,11 +90,14 @@ def test_layered_action_with_slot_and_channelbag(ext, rig):
     assert ad.action == action and ad.action_slot == action.slots[0]
     bag = action.layers[0].strips[0].channelbag(action.slots[0])
     paths = {(fc.data_path, fc.array_index) for fc in bag.fcurves}
+    # only the channels that move: the palm's location and rotation, the fingers' rotations
+    # (connected bones: their location stays 0; no hand scale: every scale stays 1)
     for name in model.source_bones.values():
-        for prop, size in (("location", 3), ("rotation_quaternion", 4), ("scale", 3)):
-            for i in range(size):
-                assert (f'pose.bones["{name}"].{prop}', i) in paths
-    assert len(bag.fcurves) == 16 * 10
+        for i in range(4):
+            assert (f'pose.bones["{name}"].rotation_quaternion', i) in paths
+        assert (f'pose.bones["{name}"].scale', 0) not in paths
+    assert {("pose.bones[\"palm\"].location", i) for i in range(3)} <= paths
+    assert len(bag.fcurves) == 3 + 16 * 4
     assert all(len(fc.keyframe_points) == 4 for fc in bag.fcurves)
     assert {g.name for g in bag.groups} == set(model.source_bones.values())
 
@@ -170,7 +173,8 @@ def test_smoothing_uses_the_core_adaptive_filter(ext, rig):
                               smooth=True, lost=lost, strength=1.0)
     def keys(action):
         bag = action.layers[0].strips[0].channelbag(action.slots[0])
-        return np.array([[k.co[1] for k in fc.keyframe_points] for fc in bag.fcurves])
+        return np.array([[k.co[1] for k in fc.keyframe_points] for fc in bag.fcurves
+                         if fc.data_path.startswith("pose.bones")])
     assert not np.allclose(keys(raw), keys(smooth), atol=1e-4)
 
 
