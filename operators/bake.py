@@ -452,7 +452,8 @@ class SMDHAND_OT_bake(bpy.types.Operator):
                                  wrist=arm.smd_handcap_rig.wrist, tolerance_mm=self.tolerance_mm,
                                  notes=notes)
         except (ValueError, KeyError) as exc:
-            self.report({'ERROR'}, str(exc).strip("'\""))
+            self.report({'ERROR'}, str(exc.args[0]) if isinstance(exc, KeyError) and exc.args
+                        else str(exc))
             return {'CANCELLED'}
         for n in notes:
             self.report({'WARNING'}, n)

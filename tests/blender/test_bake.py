@@ -209,3 +209,131 @@ def test_bake_onto_a_third_party_rig_moves_its_joints_with_the_model(ext, scene,
             head = np.append(np.array(ev.pose.bones[model.source_bones[name]].head), 1.0)
             got = (to_cam @ world @ head)[:3]
             np.testing.assert_allclose(got, want[i, b], atol=1e-4, err_msg=f"{side} frame {i} {name}")
+
+
+def test_euler_rig_keeps_its_rotation_mode_with_continuous_curves(ext, rig):
+    """A rig animated in Euler stays Euler: XYZ / ZXY curves, continuous (Euler filter)
+    through a palm spinning twice, and the evaluated pose still the model's."""
+    import bpy
+
+    from smd_handcap.model import kinematics
+    bake = import_module(ext.__name__ + ".operators.bake")
+    arm, cam, model = rig
+    for pb in arm.pose.bones:
+        pb.rotation_mode = "ZXY" if pb.name == "palm" else "XYZ"
+    params = np.repeat(_params(1, seed=5), 40, axis=0)
+    params[:, 3] = np.linspace(0, 4 * np.pi, 40)
+    frames = np.arange(1, 41)
+    action = bake.bake_action(arm, model, params, frames, "euler", camera_world=cam)
+    assert all(pb.rotation_mode == ("ZXY" if pb.name == "palm" else "XYZ") for pb in arm.pose.bones)
+    bag = action.layers[0].strips[0].channelbag(action.slots[0])
+    assert not any("quaternion" in fc.data_path for fc in bag.fcurves)
+    e = np.array([[bag.fcurves.find('pose.bones["palm"].rotation_euler', index=i).keyframe_points[k].co[1]
+                   for i in range(3)] for k in range(40)])
+    # the curves are what Blender's own Euler compatibility gives, frame after frame
+    from mathutils import Matrix
+    prev = None
+    for k in range(40):
+        bpy.context.scene.frame_set(k + 1)
+        basis = Matrix([list(r) for r in np.array(arm.pose.bones["palm"].matrix_basis)])
+        eul = basis.to_3x3().to_euler("ZXY", prev) if prev is not None else \
+            basis.to_3x3().to_euler("ZXY")
+        if k == 0:
+            eul = Matrix.Identity(3).to_euler("ZXY")
+            eul[:] = e[0]                      # same start: compare the continuation
+        np.testing.assert_allclose(e[k], np.array(eul), atol=1e-4, err_msg=f"frame {k + 1}")
+        prev = eul
+    want = kinematics.pose_bones(model, params)
+    to_cam = np.linalg.inv(_camera_world(ext, cam))
+    for i in (0, 17, 39):
+        bpy.context.scene.frame_set(int(frames[i]))
+        ev = arm.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        got = to_cam @ np.array(ev.matrix_world) @ np.array(ev.pose.bones["index3"].matrix)
+        np.testing.assert_allclose(got, want[i, dofs_index("index3")], atol=1e-4)
+
+
+def dofs_index(name):
+    from smd_handcap.model import dofs
+    return dofs.BONE_INDEX[name]
+
+
+def test_key_reduction_stays_within_the_tolerance_at_the_fingertips(ext, rig):
+    import bpy
+
+    from smd_handcap.model import kinematics
+    from smd_handcap.synth.takes import motion_params
+    bake = import_module(ext.__name__ + ".operators.bake")
+    arm, cam, model = rig
+    params = motion_params("grasp", 90)
+    frames = np.arange(1, 91)
+    action = bake.bake_action(arm, model, params, frames, "reduced", camera_world=cam,
+                              tolerance_mm=1.0)
+    bag = action.layers[0].strips[0].channelbag(action.slots[0])
+    n_keys = sum(len(fc.keyframe_points) for fc in bag.fcurves)
+    assert n_keys < 0.5 * 90 * len(bag.fcurves)                     # far fewer keys
+    kp = kinematics.keypoints(model, params)
+    to_cam = np.linalg.inv(_camera_world(ext, cam))
+    worst = 0.0
+    for i, f in enumerate(frames):
+        bpy.context.scene.frame_set(int(f))
+        ev = arm.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        world = to_cam @ np.array(ev.matrix_world)
+        for d in ("thumb", "index", "middle", "ring", "little"):
+            tip = (world @ np.append(np.array(ev.pose.bones[f"{d}3"].tail), 1.0))[:3]
+            worst = max(worst, 1000 * np.linalg.norm(tip - kp[i, 4 + 4 * ("thumb index middle ring little".split().index(d))]))
+    assert worst <= 1.0, f"{worst:.2f} mm"
+
+
+def test_lost_frames_are_marked_on_a_property_curve(ext, rig):
+    bake = import_module(ext.__name__ + ".operators.bake")
+    arm, cam, model = rig
+    lost = np.zeros(10, bool)
+    lost[[3, 4, 8]] = True
+    action = bake.bake_action(arm, model, _params(10), np.arange(1, 11), "lost",
+                              camera_world=cam, lost=lost)
+    bag = action.layers[0].strips[0].channelbag(action.slots[0])
+    fc = bag.fcurves.find('["smd_handcap_lost"]')
+    got = np.array([fc.evaluate(f) for f in range(1, 11)])
+    np.testing.assert_array_equal(got > 0.5, lost)
+    assert list(action["smd_handcap_lost_frames"]) == [4, 5, 9]
+
+
+def test_a_renamed_bone_is_named_not_a_traceback(ext, rig):
+    import bpy
+    bake = import_module(ext.__name__ + ".operators.bake")
+    solve = import_module(ext.__name__ + ".operators.solve")
+    arm, cam, model = rig
+    solve.store_result(arm, "/takes/wave", [1, 2], _params(2), np.zeros((2, 21, 3)), [0, 0],
+                       [1, 1], [0.1] * 2, _camera_world(ext, cam), side="right")
+    arm.data.bones["palm"].name = "Hand"
+    with pytest.raises(ValueError, match="palm"):
+        bake.bake_action(arm, model, _params(2), [1, 2], "x", camera_world=cam)
+    with pytest.raises(RuntimeError, match="palm -> 'palm'"):     # reported, no traceback
+        bpy.ops.smd_handcap.bake(smooth=False)
+
+
+def test_handedness_mismatch_is_an_error_naming_both(ext, rig):
+    import bpy
+    solve = import_module(ext.__name__ + ".operators.solve")
+    arm, cam, model = rig
+    solve.store_result(arm, "/takes/left_wave", [1, 2], _params(2), np.zeros((2, 21, 3)),
+                       [0, 0], [1, 1], [0.1] * 2, _camera_world(ext, cam), side="left")
+    bake = import_module(ext.__name__ + ".operators.bake")
+    with pytest.raises(bake.BakeError, match=r"left_wave.*left hand.*'Hand.R'.*right hand"):
+        bake.bake_result(bpy.context, arm, solve.get_result(arm), smooth=False)
+    assert arm.animation_data is None or arm.animation_data.action is None
+
+
+def test_a_result_per_take(ext, rig):
+    solve = import_module(ext.__name__ + ".operators.solve")
+    arm, cam, model = rig
+    cw = _camera_world(ext, cam)
+    solve.store_result(arm, "/takes/one", [1, 2], _params(2), np.zeros((2, 21, 3)), [0, 0],
+                       [1, 1], [0.1] * 2, cw, side="right")
+    solve.store_result(arm, "/takes/two", [5, 6, 7], _params(3), np.zeros((3, 21, 3)), [0, 1, 0],
+                       [1, 1, 1], [0.1] * 3, cw, side="right", frame_offset=5)
+    assert solve.result_takes(arm) == ["two", "one"]
+    assert list(solve.get_result(arm)["frames"]) == [5, 6, 7]
+    assert list(solve.get_result(arm, "one")["frames"]) == [1, 2]
+    solve.set_active_take(arm, "one")
+    assert solve.get_result(arm)["take_name"] == "one"

@@ -136,3 +136,31 @@ def test_generated_rigify_bakes_onto_its_fk_controls(ext, scene, tmp_path):
     with pytest.raises(rc.BakeError, match=r"bone .DEF-.*COPY_TRANSFORMS.*map the control bone"):
         bake.bake_action(rig, model, params, np.arange(1, FRAMES + 1), "def", mode="RETARGET",
                          mapping=defs)
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_webxr_hand_keys_every_weighted_bone_and_its_mesh_follows(ext, scene, webxr_hand, side):
+    """The rig is the model (a lone hand with its own skin): metacarpals and tips are keyed
+    too, and the evaluated, deformed mesh is the model's skinned mesh at every frame."""
+    import bpy
+
+    from smd_handcap.model import kinematics
+    bake, rc, _ = _mods(ext)
+    arm = webxr_hand(side)
+    assert rc.rig_kind(arm) == "HAND" and rc.resolve_mode(arm) == "MODEL"
+    model = ext.operators.rig.read_rig(arm)
+    mesh = ext.operators.rig_read.find_skinned_meshes(arm)[0]
+    assert len(model.vertices) == len(mesh.data.vertices)
+    params = _motion(8)
+    action = bake.bake_action(arm, model, params, np.arange(1, 9), "gltf")
+    keyed = {p.split('"')[1] for p, _ in _channels(action) if p.startswith("pose.bones")}
+    weighted = {g.name for g in mesh.vertex_groups} & set(arm.data.bones.keys())
+    assert weighted <= keyed and "index-finger-metacarpal" in keyed and "thumb-tip" in keyed
+    want = kinematics.skin(model, params)
+    for i in (0, 7):
+        scene.frame_set(i + 1)
+        ev = mesh.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        me = ev.to_mesh()
+        co = np.array([list(mesh.matrix_world @ v.co) for v in me.vertices])
+        ev.to_mesh_clear()
+        assert np.linalg.norm(co - want[i], axis=1).max() < 1e-4      # 0.1 mm
