@@ -278,9 +278,9 @@ def test_key_reduction_stays_within_the_tolerance_at_the_fingertips(ext, rig):
         bpy.context.scene.frame_set(int(f))
         ev = arm.evaluated_get(bpy.context.evaluated_depsgraph_get())
         world = to_cam @ np.array(ev.matrix_world)
-        for d in ("thumb", "index", "middle", "ring", "little"):
+        for j, d in enumerate(("thumb", "index", "middle", "ring", "little")):
             tip = (world @ np.append(np.array(ev.pose.bones[f"{d}3"].tail), 1.0))[:3]
-            worst = max(worst, 1000 * np.linalg.norm(tip - kp[i, 4 + 4 * ("thumb index middle ring little".split().index(d))]))
+            worst = max(worst, 1000 * np.linalg.norm(tip - kp[i, 4 + 4 * j]))
     assert worst <= 1.0, f"{worst:.2f} mm"
 
 
