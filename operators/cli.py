@@ -1,6 +1,7 @@
-"""`blender -b -c smd_handcap track TAKE ...`: the command-line entry (bpy.utils.register_cli_command).
+"""`blender -b -c smd_handcap track|bake TAKE ...`: the command-line entry (bpy.utils.register_cli_command).
 
-Sub-commands: `track` (operators/headless.py: import, solve, bake, save, export). `--help`
+Sub-commands: `track` and `bake` (operators/headless.py: import, solve or read --result,
+bake, save, export; `bake` is `track`'s job under the core CLI's name). `--help`
 prints the usage and returns 0; argparse's SystemExit becomes the return code, so Blender
 exits with it.
 """
@@ -11,12 +12,14 @@ import sys
 import bpy
 
 COMMAND = "smd_handcap"
-USAGE = f"""usage: blender -b -c {COMMAND} track TAKE [--rig FILE.blend] [--save OUT.blend] [--export OUT.fbx|.bvh|.glb]
+USAGE = f"""usage: blender -b -c {COMMAND} track|bake TAKE [--rig FILE.blend] [--result RES.npz] [--save OUT.blend]
+           [--export OUT.fbx|.bvh|.glb] [--force]
 
 Markerless hand motion capture from depth takes.
 
 sub-commands:
   track     solve a take, bake it onto a rig, save / export ({COMMAND} track --help for options)
+  bake      the same; with --result RES.npz it bakes a solved result without solving again
 """
 
 _handle = None
@@ -27,13 +30,14 @@ def execute(argv) -> int:
     if not argv or argv[0] in ("-h", "--help", "help"):
         print(USAGE, end="")
         return 0 if argv else 2
-    if argv[0] != "track":
+    if argv[0] not in ("track", "bake"):
         print(USAGE, end="", file=sys.stderr)
-        print(f"{COMMAND}: error: unknown sub-command {argv[0]!r} (expected: track)", file=sys.stderr)
+        print(f"{COMMAND}: error: unknown sub-command {argv[0]!r} (expected: track or bake)",
+              file=sys.stderr)
         return 2
     from . import headless
     try:
-        return headless.run(argv[1:], prog=f"blender -c {COMMAND} track")
+        return headless.run(argv[1:], prog=f"blender -c {COMMAND} {argv[0]}")
     except SystemExit as exc:
         return int(exc.code or 0) if not isinstance(exc.code, str) else 1
 

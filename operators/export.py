@@ -60,6 +60,8 @@ def export_rig(context, arm, path, fmt: str | None = None) -> Path:
         raise ExportError(f"{path.name}: unknown export format (use {', '.join(FORMATS)})")
     if arm is None or arm.type != 'ARMATURE':
         raise ExportError("nothing to export: no hand rig")
+    if path.is_dir():
+        raise ExportError(f"{path}: is a folder; give a file name ending in {', '.join(FORMATS)}")
     if not path.parent.is_dir():
         raise ExportError(f"{path.parent}: folder not found")
     _ensure_addon(_ADDONS[fmt])

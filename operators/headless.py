@@ -46,6 +46,27 @@ def make_parser(prog: str) -> argparse.ArgumentParser:
     p.add_argument("--frames", metavar="A-B", help="take frames to solve (0-based, inclusive)")
     p.add_argument("--iterations", type=int, help="optimiser iterations per frame")
     add_pass_arguments(p)                      # --forward (both ways is the default)
+    p.add_argument("--result", metavar="RES.npz",
+                   help="bake this solved result (`python -m smd_handcap track --out`) "
+                        "instead of solving the take again")
+    p.add_argument("--mode", choices=("auto", "model", "retarget"), default="auto",
+                   help="how the rig is used: track with its own mesh (model), or track with "
+                        "the performer's hand and retarget onto it; auto follows the rig "
+                        "(a character or a control rig is retargeted)")
+    p.add_argument("--wrist", choices=("auto", "relative", "world", "none"), default="auto",
+                   help="retarget: the wrist relative to the forearm, in world space, or not "
+                        "keyed (auto: relative when the hand has a parent bone)")
+    p.add_argument("--fingers-only", action="store_true", help="retarget the fingers only (= --wrist none)")
+    p.add_argument("--performer", metavar="HAND.npz",
+                   help="retarget: track with this saved hand (track --save-hand) instead of "
+                        "the built-in one")
+    p.add_argument("--tolerance", type=float, default=0.5, metavar="MM",
+                   help="key reduction: keep only the keys needed to stay within MM at the "
+                        "fingertips (0 = a key every frame; default 0.5)")
+    p.add_argument("--max-lost", type=float, default=20.0, metavar="PCT",
+                   help="fail (exit 1, nothing written) when more than PCT %% of the frames are "
+                        "lost (default 20)")
+    p.add_argument("--force", action="store_true", help="replace outputs that already exist")
     p.add_argument("--no-smooth", action="store_true", help="bake the raw motion, unfiltered")
     p.add_argument("--action", metavar="NAME", help="name of the baked action (default: the take's)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -62,12 +83,32 @@ def _outputs_ok(args) -> None:
     for e in args.export:
         if Path(e).suffix.lower() not in FORMATS:
             raise JobError(f"--export {e}: unknown format (use {', '.join(FORMATS)})")
+    seen = {}
+    rig = Path(args.rig).resolve() if args.rig else None
     for o in outs:
-        parent = Path(o).resolve().parent
+        path = Path(o).resolve()
+        parent = path.parent
         if not parent.is_dir():
             raise JobError(f"{o}: folder {parent} not found")
+        if path.is_dir():
+            raise JobError(f"{o}: is a folder; give a file name")
+        if rig is not None and path == rig:
+            raise JobError(f"{o}: is the source rig --rig {args.rig}; it is never overwritten")
+        if path in seen:
+            raise JobError(f"{o}: given twice ({seen[path]} and {o})")
+        seen[path] = o
+        if path.exists() and not args.force:
+            raise JobError(f"{o}: exists (use --force to replace it)")
     if args.rig and not Path(args.rig).is_file():
         raise JobError(f"--rig {args.rig}: file not found")
+    if args.result and not Path(args.result).is_file():
+        raise JobError(f"--result {args.result}: file not found")
+    if args.performer and not Path(args.performer).is_file():
+        raise JobError(f"--performer {args.performer}: file not found")
+    if not 0.0 <= args.max_lost <= 100.0:
+        raise JobError(f"--max-lost {args.max_lost:g}: must be a percentage, 0 to 100")
+    if args.tolerance < 0:
+        raise JobError(f"--tolerance {args.tolerance:g}: must be >= 0 mm")
     if not Path(args.take).is_dir():
         raise JobError(f"{args.take}: take folder not found" if not Path(args.take).exists()
                        else f"{args.take}: not a folder")
@@ -91,14 +132,25 @@ def _pick_rig(context, name: str | None):
                    f"choose one with --rig-object")
 
 
-def _use_rig(context, arm) -> None:
-    from . import rig, rig_read
-    if not rig.get_mapping(arm):
-        try:
+def _use_rig(context, arm, args) -> str:
+    """Choose `arm` as the scene's rig with the mode, wrist and performer asked; returns the
+    resolved mode ('MODEL' or 'RETARGET')."""
+    from . import rig, rig_control, rig_read
+    props = arm.smd_handcap_rig
+    props.mode = args.mode.upper()
+    props.wrist = "NONE" if args.fingers_only else args.wrist.upper()
+    if args.performer:
+        props.performer = str(Path(args.performer).resolve())
+    try:
+        mode = rig_control.resolve_mode(arm)
+        if mode == "MODEL" and not rig.get_mapping(arm):
             rig.set_mapping(arm, rig_read.auto_map(arm))
-        except Exception as exc:
-            raise JobError(f"rig {arm.name!r}: {exc}") from None
+        elif mode == "RETARGET":
+            rig_control.check_driven(arm, rig_control.retarget_mapping(arm, None).values())
+    except Exception as exc:
+        raise JobError(f"rig {arm.name!r}: {exc}") from None
     context.scene.smd_handcap_rig = arm
+    return mode
 
 
 def _new_file(context) -> None:
@@ -129,18 +181,53 @@ def _save_blend(path: Path) -> None:
             tmp.unlink()
 
 
+class _Staged:
+    """All outputs of a run, all or nothing: each is written under a temporary name in its
+    own folder, and they are renamed together once every one is complete (any failure
+    removes the temporary files and leaves what was there before)."""
+
+    def __init__(self):
+        self.items: list[tuple[Path, Path]] = []
+
+    def temp(self, final: Path) -> Path:
+        tmp = final.with_name(f".{final.stem}.part{os.getpid()}{final.suffix}")
+        self.items.append((tmp, final))
+        return tmp
+
+    def commit(self) -> list[str]:
+        for tmp, final in self.items:
+            if not tmp.is_file():
+                raise JobError(f"{final}: was not written")
+        for tmp, final in self.items:
+            os.replace(tmp, final)
+        done = [str(final) for _, final in self.items]
+        self.items = []
+        return done
+
+    def discard(self) -> None:
+        for tmp, _ in self.items:
+            if tmp.exists():
+                tmp.unlink()
+        self.items = []
+
+
 def job(args, log) -> dict:
     """Run the job for parsed `args`; returns a summary dict. Raises JobError."""
+    from ..smd_handcap.io.result_record import result_from_npz
+    from ..smd_handcap.io.results import ResultError
     from ..smd_handcap.io.take import TakeError
     from . import preferences
-    from .bake import bake_action
+    from .bake import bake_result
     from .export import ExportError, export_rig
-    from .solve import SolveError, get_result, model_for_rig, result_to_npz, solve_all
-    from .take_import import import_take
+    from .solve import SolveError, get_result, result_to_npz, solve_all, store_record
+    from .take_import import camera_to_world, import_take
 
     _outputs_ok(args)
     if args.forward and args.both_ways:
         raise JobError("--forward and --both-ways: choose one (both ways is the default)")
+    if args.result and (args.frames or args.iterations or args.init or args.forward or args.both_ways):
+        raise JobError("--result bakes a solved take: --frames, --iterations, --init, "
+                       "--forward and --both-ways are for solving")
     t_start = time.perf_counter()
     if args.rig:
         res = bpy.ops.wm.open_mainfile(filepath=str(Path(args.rig).resolve()), load_ui=False)
@@ -157,63 +244,89 @@ def job(args, log) -> dict:
         arm = _pick_rig(context, args.rig_object)
     else:
         arm = armature_from_builtin(context, args.side)
-    _use_rig(context, arm)
+    mode = _use_rig(context, arm, args)
     scene = context.scene
-    if args.frames:
-        try:
-            a, _, b = args.frames.partition("-")
-            lo, hi = int(a), int(b or a)
-        except ValueError:
-            raise JobError(f"--frames {args.frames}: expected A-B (take frames, 0-based)") from None
-        scene.frame_start, scene.frame_end = 1 + lo, 1 + hi
-    init = (args.init or ("pose" if args.rig else "auto")).upper()
-    t_setup = time.perf_counter()
     prefs = preferences.get(context)
-    settings = preferences.tracker_settings(context, iterations=args.iterations)
+    notes: list[str] = []
+    solver_seconds = 0.0
+    t_setup = time.perf_counter()
+    if args.result:
+        try:
+            result = result_from_npz(args.result, camera_to_world(camera), frame_offset=1,
+                                     take_path=scene.smd_handcap.take_path)
+        except (ResultError, OSError) as exc:
+            raise JobError(str(exc)) from None
+        if result["frames"].max() - 1 >= len(take):
+            raise JobError(f"--result {args.result}: frames go up to {result['frames'].max() - 1} "
+                           f"but the take {args.take} has {len(take)}; is it this take's result?")
+        from ..smd_handcap.io.result_record import make_record
+        store_record(arm, make_record(
+            result["take"], result["frames"], result["params"], result["keypoints"],
+            result["lost"], result["residual_mm"], result["seconds"], result["camera_world"],
+            result["hand_scale"], 1, side=result["side"], mode="", model=result["model"]))
+        result = get_result(arm)
+        result["mode"] = None                   # tracked outside: bake as the rig asks
+    else:
+        if args.frames:
+            try:
+                a, _, b = args.frames.partition("-")
+                lo, hi = int(a), int(b or a)
+            except ValueError:
+                raise JobError(f"--frames {args.frames}: expected A-B (take frames, 0-based)") from None
+            scene.frame_start, scene.frame_end = 1 + lo, 1 + hi
+        init = (args.init or ("pose" if args.rig and mode == "MODEL" else "auto")).upper()
+        settings = preferences.tracker_settings(context, iterations=args.iterations)
+        step = max(1, len(take) // 10)
 
-    step = max(1, len(take) // 10)
+        def progress(done, total, frame):
+            if not args.quiet and (done % step == 0 or done == total):
+                log(f"solved {done}/{total} frames")
 
-    def progress(done, total, frame):
-        if not args.quiet and (done % step == 0 or done == total):
-            log(f"solved {done}/{total} frames")
-
-    try:
-        solved = solve_all(context, init, progress=progress, settings=settings, both_ways=not args.forward)
-    except SolveError as exc:
-        raise JobError(str(exc)) from None
+        try:
+            solved = solve_all(context, init, progress=progress, settings=settings,
+                               both_ways=not args.forward)
+        except SolveError as exc:
+            raise JobError(str(exc)) from None
+        notes += solved.notes
+        solver_seconds = float(sum(solved.secs))
+        result = get_result(arm)
     t_solve = time.perf_counter()
-    solver_seconds = float(sum(solved.secs))
-    result = get_result(arm)
-    model, rig_scale = model_for_rig(arm)
+    n, lost = len(result["frames"]), int(result["lost"].sum())
+    if 100.0 * lost > args.max_lost * n:
+        raise JobError(f"{lost} of {n} frames lost ({100.0 * lost / n:.0f} % > --max-lost "
+                       f"{args.max_lost:g} %); nothing written")
     smooth = not args.no_smooth and (prefs.use_filter if prefs is not None else True)
-    action = bake_action(arm, model, result["params"], result["frames"],
-                         args.action or Path(args.take.rstrip("/\\")).name,
-                         camera_world=result["camera_world"], rig_scale=rig_scale,
-                         hand_scale=result["hand_scale"],
-                         lost=result["lost"], smooth=smooth,
-                         strength=prefs.filter_strength if prefs is not None else 0.5)
+    try:
+        action = bake_result(context, arm, result, name=args.action or Path(args.take.rstrip("/\\")).name,
+                             smooth=smooth, strength=prefs.filter_strength if prefs is not None else 0.5,
+                             wrist=arm.smd_handcap_rig.wrist, tolerance_mm=args.tolerance,
+                             notes=notes)
+    except ValueError as exc:
+        raise JobError(str(exc)) from None
     scene.frame_start, scene.frame_end = int(result["frames"][0]), int(result["frames"][-1])
     scene.frame_set(scene.frame_start)
     t_bake = time.perf_counter()
-    written = []
-    if args.npz:
-        written.append(str(result_to_npz(result, Path(args.npz).resolve())))
-    for e in args.export:
-        try:
-            written.append(str(export_rig(context, arm, e)))
-        except ExportError as exc:
-            raise JobError(str(exc)) from None
-    if args.save:
-        path = Path(args.save).resolve()
-        _save_blend(path)
-        written.append(str(path))
+    staged = _Staged()
+    try:
+        if args.npz:
+            result_to_npz(result, staged.temp(Path(args.npz).resolve()))
+        for e in args.export:
+            try:
+                export_rig(context, arm, staged.temp(Path(e).resolve()))
+            except ExportError as exc:
+                raise JobError(str(exc)) from None
+        if args.save:
+            _save_blend(staged.temp(Path(args.save).resolve()))
+        written = staged.commit()
+    finally:
+        staged.discard()
     t_end = time.perf_counter()
-    return {"frames": len(result["frames"]), "lost": int(result["lost"].sum()),
-            "action": action.name, "written": written,
+    return {"frames": n, "lost": lost, "action": action.name, "written": written,
+            "mode": action.get("smd_handcap_mode", mode),
             "seconds": {"total": t_end - t_start, "setup": t_setup - t_start,
                         "solve": t_solve - t_setup, "solver": solver_seconds,
                         "bake": t_bake - t_solve, "write": t_end - t_bake},
-            "notes": list(solved.notes)}
+            "notes": notes}
 
 
 def run(argv: list[str], prog: str = "smd_handcap track") -> int:

@@ -206,6 +206,17 @@ def _on_load(_filepath=None):
 
 # ---- import ---------------------------------------------------------------------------------
 
+def _existing(scene, path: str):
+    """(camera, preview) an earlier import of the take at `path` left in `scene`, or None."""
+    camera = next((o for o in scene.objects if o.type == 'CAMERA' and o.get(PROP_TAKE) == path),
+                  None)
+    preview = None
+    if camera is not None:
+        preview = next((o for o in camera.children if o.get(PROP_PREVIEW) and
+                        o.get(PROP_TAKE) == path), None)
+    return camera, preview
+
+
 def import_take(context, path, frame_start: int | None = None, match_scene: bool = True):
     """Open the take at `path` and add its camera and preview; returns (take, camera, preview).
 
@@ -218,10 +229,16 @@ def import_take(context, path, frame_start: int | None = None, match_scene: bool
     intr = take.intrinsics
     start = scene.frame_start if frame_start is None else int(frame_start)
     name = Path(path).name or "Take"
-    camera = make_camera(context, intr, f"{name} Camera")
+    camera, preview = _existing(scene, path)       # one camera and preview per take, reused
+    if camera is None:
+        camera = make_camera(context, intr, f"{name} Camera")
+    else:
+        apply_intrinsics(camera.data, scene, intr)
     camera[PROP_TAKE] = path
     camera[PROP_START] = start
-    preview = make_preview(context, camera, path, start, f"{name} Depth")
+    if preview is None:
+        preview = make_preview(context, camera, path, start, f"{name} Depth")
+    preview[PROP_START] = start
     if match_scene:
         scene.frame_start = start
         scene.frame_end = start + len(take) - 1

@@ -124,7 +124,7 @@ def test_cli_handler_track_writes_blend_and_exports(ext, synth_take, tmp_path):
 def test_cli_help_prints_usage_and_returns_0(ext, capsys):
     cli = import_module(ext.__name__ + ".operators.cli")
     assert cli.execute(["--help"]) == 0
-    assert "usage: blender -b -c smd_handcap track TAKE" in capsys.readouterr().out
+    assert "usage: blender -b -c smd_handcap track|bake TAKE" in capsys.readouterr().out
     assert cli.execute(["track", "--help"]) == 0
     out = capsys.readouterr().out
     assert "--rig" in out and "--save" in out and "--export" in out
