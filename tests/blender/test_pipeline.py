@@ -1,0 +1,116 @@
+"""The headless pipeline's safety (issue 19): bake --result without solving, outputs never
+replaced without --force (never the source rig), all outputs or none, --max-lost, one
+camera per take, and handedness between take and rig."""
+from importlib import import_module
+
+import numpy as np
+import pytest
+
+FRAMES = 6
+
+
+@pytest.fixture(scope="module")
+def take_and_result(tmp_path_factory):
+    """A synthetic take and a 'perfect' result of it (its ground truth as a track result)."""
+    from smd_handcap.io.results import save_result
+    from smd_handcap.synth import synth_take
+    root = tmp_path_factory.mktemp("pipeline")
+    take = synth_take(root / "wave", motion="grasp", frames=FRAMES, width=96, height=72)
+    with np.load(take / "gt.npz") as z:
+        kp, params = z["keypoints"], z["params"]
+    res = save_result(root / "wave_result.npz", keypoints=kp, params=params,
+                      lost=np.zeros(FRAMES, bool), seconds=np.zeros(FRAMES),
+                      meta={"take": str(take), "side": "right", "model": "built-in right hand"})
+    return take, res
+
+
+def _run(ext, argv):
+    headless = import_module(ext.__name__ + ".operators.headless")
+    return headless.run([str(a) for a in argv], prog="smd_handcap bake")
+
+
+def test_bake_result_without_solving_matches_the_result(ext, take_and_result, tmp_path, capsys):
+    import bpy
+    take, res = take_and_result
+    out = tmp_path / "baked.blend"
+    assert _run(ext, [take, "--result", res, "--save", out, "--no-smooth", "--tolerance", "0"]) == 0
+    err = capsys.readouterr().err
+    assert "solved" not in err                                      # no solving
+    solve = import_module(ext.__name__ + ".operators.solve")
+    arm = bpy.context.scene.smd_handcap_rig
+    with np.load(take / "gt.npz") as z:
+        gt = z["keypoints"]
+    cam = bpy.context.scene.smd_handcap.camera
+    to_cam = np.linalg.inv(import_module(ext.__name__ + ".operators.take_import").camera_to_world(cam))
+    model, _ = solve.model_for_rig(arm)
+    for f in (1, FRAMES):
+        bpy.context.scene.frame_set(f)
+        kp = solve.rig_keypoints_camera(arm, model, np.linalg.inv(to_cam))
+        assert 1000 * np.linalg.norm(kp - gt[f - 1], axis=1).max() < 0.5
+    assert out.is_file()
+
+
+def test_outputs_are_never_replaced_without_force_nor_the_source_rig(ext, take_and_result, tmp_path, capsys):
+    take, res = take_and_result
+    out = tmp_path / "o.blend"
+    out.write_bytes(b"mine")
+    assert _run(ext, [take, "--result", res, "--save", out]) == 1
+    assert "exists (use --force" in capsys.readouterr().err and out.read_bytes() == b"mine"
+    assert _run(ext, [take, "--result", res, "--save", out, "--force"]) == 0
+    assert out.read_bytes()[:7] != b"mine"
+    rig = tmp_path / "rig.blend"
+    assert _run(ext, [take, "--result", res, "--save", rig]) == 0
+    before = rig.read_bytes()
+    assert _run(ext, [take, "--rig", rig, "--result", res, "--save", rig, "--force"]) == 1
+    assert "source rig" in capsys.readouterr().err and rig.read_bytes() == before
+    folder = tmp_path / "exports.fbx"             # a folder named like a file
+    folder.mkdir()
+    assert _run(ext, [take, "--result", res, "--export", folder]) == 1
+    assert "is a folder" in capsys.readouterr().err
+
+
+def test_outputs_are_all_or_nothing(ext, take_and_result, tmp_path, capsys):
+    take, res = take_and_result
+    npz, fbx = tmp_path / "r.npz", tmp_path / "r.fbx"
+    bad = tmp_path / ("x" * 248 + ".blend")     # its temporary name is too long to create
+    assert _run(ext, [take, "--result", res, "--npz", npz, "--export", fbx, "--save", bad]) == 1
+    assert capsys.readouterr().err.strip()
+    assert sorted(p.name for p in tmp_path.iterdir()) == []          # nothing left behind
+
+
+def test_too_many_lost_frames_fail_and_write_nothing(ext, take_and_result, tmp_path, capsys):
+    from smd_handcap.io.results import load_result, save_result
+    take, res = take_and_result
+    r = load_result(res)
+    lost = np.zeros(FRAMES, bool)
+    lost[:2] = True                                               # 33 %
+    bad = save_result(tmp_path / "lossy.npz", keypoints=r["keypoints"], params=r["params"],
+                      lost=lost, seconds=r["seconds"], meta=r["meta"])
+    out = tmp_path / "o.blend"
+    assert _run(ext, [take, "--result", bad, "--save", out]) == 1
+    assert "2 of 6 frames lost (33 % > --max-lost 20 %)" in capsys.readouterr().err
+    assert not out.exists()
+    assert _run(ext, [take, "--result", bad, "--save", out, "--max-lost", "50"]) == 0
+
+
+def test_one_camera_per_take_reused(ext, take_and_result, tmp_path):
+    import bpy
+    take, res = take_and_result
+    first = tmp_path / "first.blend"
+    assert _run(ext, [take, "--result", res, "--save", first]) == 0
+    assert _run(ext, [take, "--rig", first, "--result", res, "--save", tmp_path / "second.blend"]) == 0
+    cams = [o for o in bpy.context.scene.objects if o.type == "CAMERA"]
+    previews = [o for o in bpy.context.scene.objects if o.get("smd_handcap_preview")]
+    assert len(cams) == 1 and len(previews) == 1
+
+
+def test_left_take_on_a_right_rig_is_an_error_naming_both(ext, take_and_result, tmp_path, capsys):
+    from smd_handcap.io.results import load_result, save_result
+    take, res = take_and_result
+    r = load_result(res)
+    left = save_result(tmp_path / "left.npz", keypoints=r["keypoints"], params=r["params"],
+                       lost=r["lost"], seconds=r["seconds"], meta={**r["meta"], "side": "left"})
+    assert _run(ext, [take, "--result", left, "--save", tmp_path / "o.blend"]) == 1
+    err = capsys.readouterr().err
+    assert "left hand" in err and "right hand" in err and "Hand.R" in err
+    assert not (tmp_path / "o.blend").exists()
