@@ -9,15 +9,17 @@ venv: .venv/.installed
 .venv/.installed: requirements.txt
 	python3 -m venv .venv
 	.venv/bin/pip install -q --disable-pip-version-check -r requirements.txt
+	# `python -m smd_handcap` from any folder: the checkout on the venv's path
+	.venv/bin/python -c "import site, pathlib; pathlib.Path(site.getsitepackages()[0], 'smd_handcap_checkout.pth').write_text('$(CURDIR)\n')"
 	touch $@
 
-# synthesise a take of the built-in hand, track it, score it, bake it onto the built-in
-# rig in Blender (bpy wheel) and export FBX
+# synthesise a take of the built-in hand, track it, score it, bake the result (no second
+# solve) onto the built-in rig in Blender (bpy wheel) and export FBX
 demo: venv
 	$(PY) -m smd_handcap synth $(DEMO) --motion grasp --frames 90 --width 320 --height 240
 	$(PY) -m smd_handcap track $(DEMO) --out build/demo_result.npz
 	$(PY) -m smd_handcap score $(DEMO) build/demo_result.npz
-	$(PY) -m smd_handcap bake $(DEMO) --save build/demo.blend --export build/demo.fbx
+	$(PY) -m smd_handcap bake $(DEMO) --result build/demo_result.npz --save build/demo.blend --export build/demo.fbx --force
 
 test: venv
 	$(PY) -m pytest -q tests

@@ -1,0 +1,54 @@
+"""The smoothing bench's filters and measures (bench/smoothing_bench.py) on a known signal:
+the truth plus tracker-like noise, so each claim can fail without tracking a take."""
+import numpy as np
+
+from bench import smoothing_bench as sb
+from smd_handcap.model import dofs, kinematics
+from smd_handcap.model.default_hand import default_hand
+from smd_handcap.synth.takes import motion_params
+
+
+def _noisy(motion="grasp", frames=90, sigma=0.01, seed=0):
+    truth = motion_params(motion, frames)
+    rng = np.random.default_rng(seed)
+    noise = rng.normal(0, sigma, truth.shape)
+    noise[:, dofs.TRANSLATION] *= 0.1                        # ~1 mm on the position
+    return truth, np.clip(truth + noise, dofs.LOWER, dofs.UPPER)
+
+
+def test_jitter_of_a_straight_line_is_zero_and_of_noise_is_not():
+    kp = np.linspace(0, 1, 20)[:, None, None] * np.ones((20, 21, 3))
+    assert sb.jitter_mm(kp) < 1e-9
+    assert sb.jitter_mm(kp + np.random.default_rng(0).normal(0, 1e-3, kp.shape)) > 1.0
+
+
+def test_every_filter_lowers_the_jitter_and_the_adaptive_one_the_error():
+    model = default_hand("right")
+    truth, noisy = _noisy()
+    lost = np.zeros(len(noisy), bool)
+    lost[40] = True
+    s = sb.scores(model, sb.smoothed(noisy, lost), kinematics.keypoints(model, truth))
+    for f in ("adaptive", "butterworth", "one euro"):
+        assert s[f]["jitter"] < s["raw"]["jitter"], f
+    assert s["adaptive"]["jitter"] <= 0.5 * s["raw"]["jitter"]
+    assert s["adaptive"]["mean"] < s["raw"]["mean"]
+
+
+def test_butterworth_is_zero_phase_and_one_euro_is_causal():
+    t = np.arange(120) / 30.0
+    p = np.zeros((120, dofs.N_PARAMS))
+    j = dofs.PARAM_INDEX["index_mcp_flex"]
+    p[:, j] = 0.6 + 0.5 * np.sin(2 * np.pi * 0.5 * t)          # slow: passes unchanged, no lag
+    b = sb.butterworth(p)
+    assert np.abs(b[20:-20, j] - p[20:-20, j]).max() < 0.01
+    later = p.copy()
+    later[80:, j] += 0.3                                        # the future does not change the past
+    np.testing.assert_allclose(sb.one_euro(later)[:80], sb.one_euro(p)[:80])
+
+
+def test_plot_is_written(tmp_path):
+    import cv2
+    x = np.sin(np.linspace(0, 6, 50))
+    sb.plot_png(tmp_path / "p.png", x, x + 0.01, x, "test")
+    img = cv2.imread(str(tmp_path / "p.png"))
+    assert img is not None and img.shape == (360, 900, 3) and (img < 128).any()
