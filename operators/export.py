@@ -52,6 +52,11 @@ def action_frame_range(arm) -> tuple[int, int] | None:
     return int(round(lo)), int(round(hi))
 
 
+def _has_nla(arm) -> bool:
+    ad = arm.animation_data
+    return bool(ad and any(t.strips for t in ad.nla_tracks if not t.mute))
+
+
 def export_rig(context, arm, path, fmt: str | None = None) -> Path:
     """Export `arm` (with its animation) to `path` (.fbx, .bvh or .glb); returns the path."""
     path = Path(bpy.path.abspath(str(path))).resolve()
@@ -93,7 +98,8 @@ def export_rig(context, arm, path, fmt: str | None = None) -> Path:
             res = bpy.ops.export_scene.gltf(
                 filepath=str(tmp), export_format='GLB', use_selection=True,
                 export_animations=True, export_frame_range=True, export_force_sampling=True,
-                export_animation_mode='ACTIVE_ACTIONS')
+                # the capture on its own NLA track over the body's action: the scene as it plays
+                export_animation_mode='SCENE' if _has_nla(arm) else 'ACTIVE_ACTIONS')
         if res != {'FINISHED'} or not tmp.is_file():
             raise ExportError(f"{fmt} export to {path.name} failed")
         os.replace(tmp, path)
