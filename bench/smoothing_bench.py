@@ -8,7 +8,8 @@ tracked both ways, as `track` does by default, with the built-in hand and with a
 and turned into keypoints with the hand the tracker calibrated:
 
 - raw: as tracked;
-- adaptive: the paper's adaptive linear filter, the bake's default (track/filter.py);
+- adaptive: the paper's adaptive linear filter at the bake's default strength 0.5
+  (track/filter.py), and at strength 1.0;
 - Butterworth: 2nd order, zero phase (filtfilt), cut-off `BUTTER_HZ`;
 - One Euro (Casiez et al. 2012): min cut-off `EURO_MIN_HZ`, β `EURO_BETA`, run forward.
 
@@ -32,7 +33,7 @@ from smd_handcap.model import dofs, kinematics  # noqa: E402
 
 BUTTER_HZ = 6.0
 EURO_MIN_HZ, EURO_BETA, EURO_D_HZ = 1.0, 0.5, 1.0
-FILTERS = ("raw", "adaptive", "butterworth", "one euro")
+FILTERS = ("raw", "adaptive", "adaptive 1.0", "butterworth", "one euro")
 
 
 def _prepare(params: np.ndarray, lost: np.ndarray) -> np.ndarray:
@@ -82,13 +83,15 @@ def one_euro(params, lost=None, fps: float = 30.0, min_cutoff: float = EURO_MIN_
     return np.clip(out, dofs.LOWER, dofs.UPPER)
 
 
-def adaptive(params, lost=None, fps: float = 30.0) -> np.ndarray:
+def adaptive(params, lost=None, fps: float = 30.0, strength: float = 1.0) -> np.ndarray:
     from smd_handcap.track.filter import adaptive_filter
-    return adaptive_filter(params, lost, strength=1.0, fps=fps)
+    return adaptive_filter(params, lost, strength=strength, fps=fps)
 
 
 def smoothed(params, lost, fps=30.0) -> dict:
-    return {"raw": np.asarray(params, float), "adaptive": adaptive(params, lost, fps),
+    """Every filter of the table; 'adaptive' is the bake's default strength (0.5)."""
+    return {"raw": np.asarray(params, float), "adaptive": adaptive(params, lost, fps, 0.5),
+            "adaptive 1.0": adaptive(params, lost, fps, 1.0),
             "butterworth": butterworth(params, lost, fps), "one euro": one_euro(params, lost, fps)}
 
 
@@ -110,18 +113,28 @@ def scores(model, tracks: dict, gt_kp: np.ndarray) -> dict:
 
 
 def track(path: Path):
-    """(calibrated model, params (F,26), lost (F,)) of a take tracked both ways."""
+    """(calibrated model, params (F,26), lost (F,)) of a take tracked both ways; kept beside
+    the take (smoothing_track.npz, smoothing_hand.npz) so the filters can be re-run."""
     from smd_handcap.io.take import Take
     from smd_handcap.model.default_hand import default_hand
+    from smd_handcap.model.hand_model import HandModel
     from smd_handcap.track.tracker import Tracker, TrackerSettings
     from smd_handcap.track.two_pass import per_pass_settings, run_both_ways
+    cache, hand = path / "smoothing_track.npz", path / "smoothing_hand.npz"
+    if cache.is_file() and hand.is_file():
+        with np.load(cache) as z:
+            return HandModel.load(hand), z["params"], z["lost"]
     take = Take.open(path)
     with np.load(path / "gt.npz") as z:
         side = str(z["side"])
     tracker = Tracker(default_hand(side), take.intrinsics, per_pass_settings(TrackerSettings()))
     results = list(run_both_ways(tracker, take))
-    return (tracker.calibrated_model(), np.array([r.params for r in results]),
-            np.array([r.lost for r in results], bool))
+    model = tracker.calibrated_model()
+    params = np.array([r.params for r in results])
+    lost = np.array([r.lost for r in results], bool)
+    model.save(hand)
+    np.savez(cache, params=params, lost=lost)
+    return model, params, lost
 
 
 def plot_png(path: Path, truth, raw, filt, title: str) -> None:

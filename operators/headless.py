@@ -29,7 +29,12 @@ class JobError(Exception):
 def make_parser(prog: str) -> argparse.ArgumentParser:
     from ..smd_handcap.cli import add_pass_arguments  # the core `track`'s own, as it has them
     p = argparse.ArgumentParser(prog=prog, description=DESCRIPTION)
-    p.add_argument("take", metavar="TAKE", help="take folder (intrinsics.json + depth/*.png)")
+    p.add_argument("take", metavar="TAKE", nargs="+",
+                   help="take folder (intrinsics.json + depth/*.png); several takes are baked "
+                        "one after the other onto the same rig, an action each ({take} in an "
+                        "--export or --npz name stands for each take's name)")
+    p.add_argument("--start-frame", type=int, default=1, metavar="N",
+                   help="scene frame of each take's first frame (default 1)")
     p.add_argument("--rig", metavar="FILE.blend",
                    help="a .blend holding the hand rig (its scene's chosen rig, or its only "
                         "armature); default: the built-in hand")
@@ -46,9 +51,9 @@ def make_parser(prog: str) -> argparse.ArgumentParser:
     p.add_argument("--frames", metavar="A-B", help="take frames to solve (0-based, inclusive)")
     p.add_argument("--iterations", type=int, help="optimiser iterations per frame")
     add_pass_arguments(p)                      # --forward (both ways is the default)
-    p.add_argument("--result", metavar="RES.npz",
+    p.add_argument("--result", metavar="RES.npz", action="append", default=[],
                    help="bake this solved result (`python -m smd_handcap track --out`) "
-                        "instead of solving the take again")
+                        "instead of solving the take again (one per TAKE, in their order)")
     p.add_argument("--mode", choices=("auto", "model", "retarget"), default="auto",
                    help="how the rig is used: track with its own mesh (model), or track with "
                         "the performer's hand and retarget onto it; auto follows the rig "
@@ -73,8 +78,29 @@ def make_parser(prog: str) -> argparse.ArgumentParser:
     return p
 
 
+def take_name(take_dir: str) -> str:
+    return Path(str(take_dir).rstrip("/\\")).name
+
+
+def per_take(pattern: str, take_dir: str) -> str:
+    """An --export/--npz name for one take: {take} replaced by the take's folder name."""
+    return pattern.replace("{take}", take_name(take_dir))
+
+
 def _outputs_ok(args) -> None:
-    outs = ([args.save] if args.save else []) + list(args.export) + ([args.npz] if args.npz else [])
+    if len(args.take) > 1:
+        for o in list(args.export) + ([args.npz] if args.npz else []):
+            if "{take}" not in o:
+                raise JobError(f"{o}: {len(args.take)} takes would write it over each other: "
+                               "put {take} in the name")
+        if args.action:
+            raise JobError("--action names one action: with several takes each is named after its take")
+    if args.save and "{take}" in args.save:
+        raise JobError(f"--save {args.save}: one .blend holds every take's action; no {{take}}")
+    if args.result and len(args.result) != len(args.take):
+        raise JobError(f"{len(args.result)} --result for {len(args.take)} takes: give one per take")
+    outs = ([args.save] if args.save else []) + [
+        per_take(o, t) for t in args.take for o in list(args.export) + ([args.npz] if args.npz else [])]
     if not outs:
         raise JobError("nothing to write: give --save OUT.blend and/or --export OUT.fbx|.bvh|.glb")
     from .export import FORMATS
@@ -101,17 +127,23 @@ def _outputs_ok(args) -> None:
             raise JobError(f"{o}: exists (use --force to replace it)")
     if args.rig and not Path(args.rig).is_file():
         raise JobError(f"--rig {args.rig}: file not found")
-    if args.result and not Path(args.result).is_file():
-        raise JobError(f"--result {args.result}: file not found")
+    for r in args.result:
+        if not Path(r).is_file():
+            raise JobError(f"--result {r}: file not found")
     if args.performer and not Path(args.performer).is_file():
         raise JobError(f"--performer {args.performer}: file not found")
     if not 0.0 <= args.max_lost <= 100.0:
         raise JobError(f"--max-lost {args.max_lost:g}: must be a percentage, 0 to 100")
     if args.tolerance < 0:
         raise JobError(f"--tolerance {args.tolerance:g}: must be >= 0 mm")
-    if not Path(args.take).is_dir():
-        raise JobError(f"{args.take}: take folder not found" if not Path(args.take).exists()
-                       else f"{args.take}: not a folder")
+    for t in args.take:
+        if not Path(t).is_dir():
+            raise JobError(f"{t}: take folder not found" if not Path(t).exists()
+                           else f"{t}: not a folder")
+    names = [take_name(t) for t in args.take]
+    dup = {n for n in names if names.count(n) > 1}
+    if dup:
+        raise JobError(f"two takes named {sorted(dup)[0]!r}: their results and actions would clash")
 
 
 def _pick_rig(context, name: str | None):
@@ -213,14 +245,10 @@ class _Staged:
 
 def job(args, log) -> dict:
     """Run the job for parsed `args`; returns a summary dict. Raises JobError."""
-    from ..smd_handcap.io.result_record import result_from_npz
-    from ..smd_handcap.io.results import ResultError
     from ..smd_handcap.io.take import TakeError
-    from . import preferences
-    from .bake import bake_result
     from .export import ExportError, export_rig
-    from .solve import SolveError, get_result, result_to_npz, solve_all, store_record
-    from .take_import import camera_to_world, import_take
+    from .solve import result_to_npz
+    from .take_import import import_take
 
     _outputs_ok(args)
     if args.forward and args.both_ways:
@@ -236,97 +264,138 @@ def job(args, log) -> dict:
     else:
         _new_file(bpy.context)
     context = bpy.context
-    try:
-        take, camera, _preview = import_take(context, args.take, frame_start=1)
-    except TakeError as exc:
-        raise JobError(str(exc)) from None
-    if args.rig:
-        arm = _pick_rig(context, args.rig_object)
-    else:
-        arm = armature_from_builtin(context, args.side)
-    mode = _use_rig(context, arm, args)
-    scene = context.scene
-    prefs = preferences.get(context)
+    arm = None
     notes: list[str] = []
-    solver_seconds = 0.0
-    t_setup = time.perf_counter()
-    if args.result:
-        try:
-            result = result_from_npz(args.result, camera_to_world(camera), frame_offset=1,
-                                     take_path=scene.smd_handcap.take_path)
-        except (ResultError, OSError) as exc:
-            raise JobError(str(exc)) from None
-        if result["frames"].max() - 1 >= len(take):
-            raise JobError(f"--result {args.result}: frames go up to {result['frames'].max() - 1} "
-                           f"but the take {args.take} has {len(take)}; is it this take's result?")
-        from ..smd_handcap.io.result_record import make_record
-        store_record(arm, make_record(
-            result["take"], result["frames"], result["params"], result["keypoints"],
-            result["lost"], result["residual_mm"], result["seconds"], result["camera_world"],
-            result["hand_scale"], 1, side=result["side"], mode="", model=result["model"]))
-        result = get_result(arm)
-        result["mode"] = None                   # tracked outside: bake as the rig asks
-    else:
-        if args.frames:
-            try:
-                a, _, b = args.frames.partition("-")
-                lo, hi = int(a), int(b or a)
-            except ValueError:
-                raise JobError(f"--frames {args.frames}: expected A-B (take frames, 0-based)") from None
-            scene.frame_start, scene.frame_end = 1 + lo, 1 + hi
-        init = (args.init or ("pose" if args.rig and mode == "MODEL" else "auto")).upper()
-        settings = preferences.tracker_settings(context, iterations=args.iterations)
-        step = max(1, len(take) // 10)
-
-        def progress(done, total, frame):
-            if not args.quiet and (done % step == 0 or done == total):
-                log(f"solved {done}/{total} frames")
-
-        try:
-            solved = solve_all(context, init, progress=progress, settings=settings,
-                               both_ways=not args.forward)
-        except SolveError as exc:
-            raise JobError(str(exc)) from None
-        notes += solved.notes
-        solver_seconds = float(sum(solved.secs))
-        result = get_result(arm)
-    t_solve = time.perf_counter()
-    n, lost = len(result["frames"]), int(result["lost"].sum())
-    if 100.0 * lost > args.max_lost * n:
-        raise JobError(f"{lost} of {n} frames lost ({100.0 * lost / n:.0f} % > --max-lost "
-                       f"{args.max_lost:g} %); nothing written")
-    smooth = not args.no_smooth and (prefs.use_filter if prefs is not None else True)
-    try:
-        action = bake_result(context, arm, result, name=args.action or Path(args.take.rstrip("/\\")).name,
-                             smooth=smooth, strength=prefs.filter_strength if prefs is not None else 0.5,
-                             wrist=arm.smd_handcap_rig.wrist, tolerance_mm=args.tolerance,
-                             notes=notes)
-    except ValueError as exc:
-        raise JobError(str(exc)) from None
-    scene.frame_start, scene.frame_end = int(result["frames"][0]), int(result["frames"][-1])
-    scene.frame_set(scene.frame_start)
-    t_bake = time.perf_counter()
+    totals = {"frames": 0, "lost": 0, "solver": 0.0}
+    actions = []
     staged = _Staged()
+    t_setup = t_solve = time.perf_counter()
     try:
-        if args.npz:
-            result_to_npz(result, staged.temp(Path(args.npz).resolve()))
-        for e in args.export:
+        for i, take_dir in enumerate(args.take):
             try:
-                export_rig(context, arm, staged.temp(Path(e).resolve()))
-            except ExportError as exc:
+                take, camera, _preview = import_take(context, take_dir, frame_start=args.start_frame)
+            except TakeError as exc:
                 raise JobError(str(exc)) from None
+            if arm is None:
+                arm = _pick_rig(context, args.rig_object) if args.rig else \
+                    armature_from_builtin(context, args.side)
+                mode = _use_rig(context, arm, args)
+                t_setup = time.perf_counter()
+            result, secs = _take_result(context, args, i, take, camera, arm, mode, log, notes)
+            totals["solver"] += secs
+            n, lost = len(result["frames"]), int(result["lost"].sum())
+            if 100.0 * lost > args.max_lost * n:
+                raise JobError(f"{take_name(take_dir)}: {lost} of {n} frames lost "
+                               f"({100.0 * lost / n:.0f} % > --max-lost {args.max_lost:g} %); nothing written")
+            t_solve = time.perf_counter()
+            action = _bake_take(context, args, arm, result, take_dir, notes)
+            actions.append(action)
+            totals["frames"] += n
+            totals["lost"] += lost
+            if args.npz:
+                result_to_npz(result, staged.temp(Path(per_take(args.npz, take_dir)).resolve()))
+            for e in args.export:
+                try:
+                    export_rig(context, arm, staged.temp(Path(per_take(e, take_dir)).resolve()))
+                except ExportError as exc:
+                    raise JobError(str(exc)) from None
+            if i < len(args.take) - 1:
+                _set_aside(arm, action)             # the next take plays alone
+        t_bake = time.perf_counter()
         if args.save:
             _save_blend(staged.temp(Path(args.save).resolve()))
         written = staged.commit()
     finally:
         staged.discard()
     t_end = time.perf_counter()
-    return {"frames": n, "lost": lost, "action": action.name, "written": written,
-            "mode": action.get("smd_handcap_mode", mode),
+    return {"frames": totals["frames"], "lost": totals["lost"],
+            "action": ", ".join(a.name for a in actions), "written": written,
+            "mode": actions[-1].get("smd_handcap_mode", mode) if actions else None,
             "seconds": {"total": t_end - t_start, "setup": t_setup - t_start,
-                        "solve": t_solve - t_setup, "solver": solver_seconds,
+                        "solve": t_solve - t_setup, "solver": totals["solver"],
                         "bake": t_bake - t_solve, "write": t_end - t_bake},
             "notes": notes}
+
+
+def _take_result(context, args, i, take, camera, arm, mode, log, notes):
+    """(the take's result on `arm`, solver seconds): read from --result, or solved."""
+    from ..smd_handcap.io.result_record import make_record, result_from_npz
+    from ..smd_handcap.io.results import ResultError
+    from . import preferences
+    from .solve import SolveError, get_result, solve_all, store_record
+    from .take_import import camera_to_world
+    scene = context.scene
+    take_dir = args.take[i]
+    if args.result:
+        path = args.result[i]
+        try:
+            result = result_from_npz(path, camera_to_world(camera), frame_offset=args.start_frame,
+                                     take_path=scene.smd_handcap.take_path)
+        except (ResultError, OSError) as exc:
+            raise JobError(str(exc)) from None
+        if result["frames"].max() - args.start_frame >= len(take):
+            raise JobError(f"--result {path}: frames go up to {result['frames'].max() - args.start_frame} "
+                           f"but the take {take_dir} has {len(take)}; is it this take's result?")
+        store_record(arm, make_record(
+            result["take"], result["frames"], result["params"], result["keypoints"],
+            result["lost"], result["residual_mm"], result["seconds"], result["camera_world"],
+            result["hand_scale"], args.start_frame, side=result["side"], mode="",
+            model=result["model"]))
+        result = get_result(arm)
+        result["mode"] = None                   # tracked outside: bake as the rig asks
+        return result, 0.0
+    if args.frames:
+        try:
+            a, _, b = args.frames.partition("-")
+            lo, hi = int(a), int(b or a)
+        except ValueError:
+            raise JobError(f"--frames {args.frames}: expected A-B (take frames, 0-based)") from None
+        scene.frame_start, scene.frame_end = args.start_frame + lo, args.start_frame + hi
+    init = (args.init or ("pose" if args.rig and mode == "MODEL" else "auto")).upper()
+    settings = preferences.tracker_settings(context, iterations=args.iterations)
+    step = max(1, len(take) // 10)
+    label = f"{take_name(take_dir)}: " if len(args.take) > 1 else ""
+
+    def progress(done, total, frame):
+        if not args.quiet and (done % step == 0 or done == total):
+            log(f"{label}solved {done}/{total} frames")
+
+    try:
+        solved = solve_all(context, init, progress=progress, settings=settings,
+                           both_ways=not args.forward)
+    except SolveError as exc:
+        raise JobError(str(exc)) from None
+    notes += solved.notes
+    return get_result(arm), float(sum(solved.secs))
+
+
+def _bake_take(context, args, arm, result, take_dir, notes):
+    from . import preferences
+    from .bake import bake_result
+    prefs = preferences.get(context)
+    smooth = not args.no_smooth and (prefs.use_filter if prefs is not None else True)
+    try:
+        action = bake_result(context, arm, result, name=args.action or take_name(take_dir),
+                             smooth=smooth, strength=prefs.filter_strength if prefs is not None else 0.5,
+                             wrist=arm.smd_handcap_rig.wrist, tolerance_mm=args.tolerance,
+                             notes=notes)
+    except ValueError as exc:
+        raise JobError(str(exc)) from None
+    scene = context.scene
+    scene.frame_start, scene.frame_end = int(result["frames"][0]), int(result["frames"][-1])
+    scene.frame_set(scene.frame_start)
+    return action
+
+
+def _set_aside(arm, action) -> None:
+    """After a take is exported: its NLA track muted (kept in the file), so the next take's
+    capture plays alone; an assigned action stays in the file (the next replaces it)."""
+    ad = arm.animation_data
+    if ad is None:
+        return
+    for track in ad.nla_tracks:
+        if any(st.action == action for st in track.strips):
+            track.mute = True
 
 
 def run(argv: list[str], prog: str = "smd_handcap track") -> int:

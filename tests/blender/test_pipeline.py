@@ -114,3 +114,26 @@ def test_left_take_on_a_right_rig_is_an_error_naming_both(ext, take_and_result, 
     err = capsys.readouterr().err
     assert "left hand" in err and "right hand" in err and "Hand.R" in err
     assert not (tmp_path / "o.blend").exists()
+
+
+def test_many_takes_a_result_and_an_action_each(ext, take_and_result, tmp_path, capsys):
+    import shutil
+
+    import bpy
+    take, res = take_and_result
+    second = tmp_path / "takes" / "wave_b"
+    shutil.copytree(take, second)
+    out = tmp_path / "out"
+    out.mkdir()
+    argv = [take, second, "--result", res, "--result", res, "--start-frame", "11"]
+    assert _run(ext, argv + ["--export", out / "hand.fbx"]) == 1
+    assert "put {take} in the name" in capsys.readouterr().err
+    assert _run(ext, argv + ["--export", str(out / "{take}.fbx"), "--save", out / "all.blend"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["all.blend", "wave.fbx", "wave_b.fbx"]
+    solve = import_module(ext.__name__ + ".operators.solve")
+    arm = bpy.context.scene.smd_handcap_rig
+    assert solve.result_takes(arm) == ["wave_b", "wave"]
+    assert list(solve.get_result(arm, "wave")["frames"]) == list(range(11, 11 + FRAMES))
+    assert {"wave", "wave_b"} <= set(bpy.data.actions.keys())
+    cams = [o for o in bpy.context.scene.objects if o.type == "CAMERA"]
+    assert len(cams) == 2                                            # one per take

@@ -28,10 +28,10 @@ def test_every_filter_lowers_the_jitter_and_the_adaptive_one_the_error():
     lost = np.zeros(len(noisy), bool)
     lost[40] = True
     s = sb.scores(model, sb.smoothed(noisy, lost), kinematics.keypoints(model, truth))
-    for f in ("adaptive", "butterworth", "one euro"):
+    for f in ("adaptive", "adaptive 1.0", "butterworth", "one euro"):
         assert s[f]["jitter"] < s["raw"]["jitter"], f
-    assert s["adaptive"]["jitter"] <= 0.5 * s["raw"]["jitter"]
-    assert s["adaptive"]["mean"] < s["raw"]["mean"]
+    assert s["adaptive 1.0"]["jitter"] <= 0.5 * s["raw"]["jitter"]
+    assert s["adaptive 1.0"]["mean"] < s["raw"]["mean"]
 
 
 def test_butterworth_is_zero_phase_and_one_euro_is_causal():
