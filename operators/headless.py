@@ -158,6 +158,9 @@ def _pick_rig(context, name: str | None):
         return chosen
     if len(arms) == 1:
         return arms[0]
+    generated = [a for a in arms if "rig_id" in a.data]      # a Rigify rig beside its metarig
+    if len(generated) == 1:
+        return generated[0]
     if not arms:
         raise JobError("the --rig file has no armature in its scene")
     raise JobError(f"the --rig file has {len(arms)} armatures ({', '.join(a.name for a in arms[:4])}): "

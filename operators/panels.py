@@ -83,12 +83,21 @@ class SMDHAND_PT_solve(_Base, bpy.types.Panel):
             col.prop(prefs, "stochastic")
         layout.operator("smd_handcap.solve", icon='PLAY')
         rig = getattr(context.scene, "smd_handcap_rig", None)
-        from .solve import RESULT_PROP
-        if rig is not None and RESULT_PROP in rig:
-            n = len(rig[RESULT_PROP]["frames"])
-            lost = sum(rig[RESULT_PROP]["lost"])
-            layout.label(text=f"Solved: {n} frames" + (f", {lost} lost" if lost else ""),
-                         icon='CHECKMARK')
+        from .solve import active_take, get_result, result_takes
+        takes = result_takes(rig) if rig is not None else []
+        if takes:
+            box = layout.box()
+            box.label(text="Results (one per take; Bake uses the checked one)")
+            active = active_take(rig)
+            for name in sorted(takes):
+                res = get_result(rig, name)
+                if res is None:
+                    continue
+                lost = int(res["lost"].sum())
+                text = f"{name}: {len(res['frames'])} frames" + (f", {lost} lost" if lost else "")
+                op = box.operator("smd_handcap.use_result", text=text, depress=name == active,
+                                  icon='CHECKBOX_HLT' if name == active else 'CHECKBOX_DEHLT')
+                op.take = name
 
 
 class SMDHAND_PT_bake(_Base, bpy.types.Panel):

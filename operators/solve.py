@@ -479,4 +479,28 @@ class SMDHAND_OT_solve(bpy.types.Operator):
                 area.tag_redraw()
 
 
-classes = (SMDHAND_OT_solve,)
+class SMDHAND_OT_use_result(bpy.types.Operator):
+    """Make this take's solved result the one Bake uses (each take keeps its own)"""
+    bl_idname = "smd_handcap.use_result"
+    bl_label = "Use Result"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    take: bpy.props.StringProperty(name="Take")
+
+    @classmethod
+    def poll(cls, context):
+        return bool(result_takes(scene_rig(context)))
+
+    def execute(self, context):
+        arm = scene_rig(context)
+        try:
+            set_active_take(arm, self.take)
+        except KeyError as exc:
+            self.report({'ERROR'}, str(exc.args[0]))
+            return {'CANCELLED'}
+        res = get_result(arm)
+        self.report({'INFO'}, f"Bake uses {self.take!r} ({len(res['frames'])} frames)")
+        return {'FINISHED'}
+
+
+classes = (SMDHAND_OT_solve, SMDHAND_OT_use_result)

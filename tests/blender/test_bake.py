@@ -337,3 +337,8 @@ def test_a_result_per_take(ext, rig):
     assert list(solve.get_result(arm, "one")["frames"]) == [1, 2]
     solve.set_active_take(arm, "one")
     assert solve.get_result(arm)["take_name"] == "one"
+    import bpy
+    assert bpy.ops.smd_handcap.use_result(take="two") == {"FINISHED"}      # the panel's switch
+    assert solve.get_result(arm)["take_name"] == "two"
+    assert bpy.ops.smd_handcap.bake(smooth=False) == {"FINISHED"}
+    assert arm.animation_data.action.name == "two"

@@ -108,12 +108,13 @@ def test_metarig_full_body_fingers_only_leaves_the_wrist(ext, scene):
 
 
 @pytest.mark.slow
-def test_generated_rigify_bakes_onto_its_fk_controls(ext, scene, tmp_path):
+def test_generated_rigify_bakes_onto_its_fk_controls(ext, rigify_file, scene):
     import bpy
     bake, rc, solve = _mods(ext)
-    rig = rig_support.generate_rigify()
+    rig = rig_support.load_object(rigify_file, "rig")
     defs = rig_support.rigify_def_bones("right")
-    skin = rig_support.skin_boxes(rig, list(defs.values()))
+    skin = rig_support.load_object(rigify_file, "Skin")
+    skin.modifiers["Armature"].object = rig
     assert rc.is_rigify(rig) and rc.resolve_mode(rig) == "RETARGET"
     mapping = rc.retarget_mapping(rig, "right")
     assert mapping["index1"] == "f_index.01.R" and mapping["thumb3"] == "thumb.03.R"
@@ -164,3 +165,43 @@ def test_webxr_hand_keys_every_weighted_bone_and_its_mesh_follows(ext, scene, we
         co = np.array([list(mesh.matrix_world @ v.co) for v in me.vertices])
         ev.to_mesh_clear()
         assert np.linalg.norm(co - want[i], axis=1).max() < 1e-4      # 0.1 mm
+
+
+@pytest.fixture(scope="module")
+def rigify_file(tmp_path_factory):
+    """A generated Rigify human with a box skin on its deform bones, saved once."""
+    import bpy
+
+    from tests import blender_env
+    blender_env.enable_from_checkout()
+    blender_env.fresh_scene()
+    rig = rig_support.generate_rigify()
+    rig_support.skin_boxes(rig, list(rig_support.rigify_def_bones("right").values()))
+    path = tmp_path_factory.mktemp("rigify") / "rigify_human.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True)
+    blender_env.fresh_scene()
+    return path
+
+
+@pytest.mark.slow
+def test_headless_bake_onto_a_rigify_file_with_no_other_flag(ext, rigify_file, tmp_path):
+    """`bake TAKE --rig rigify.blend --save OUT`: the generated rig is found beside its
+    metarig, retargeted (its FK controls keyed), the take solved with the performer's hand."""
+    import bpy
+
+    from smd_handcap.synth import synth_take
+    take = synth_take(tmp_path / "grab", motion="grasp", frames=5, width=96, height=72)
+    headless = import_module(ext.__name__ + ".operators.headless")
+    out = tmp_path / "baked.blend"
+    assert headless.run([str(take), "--rig", str(rigify_file), "--save", str(out),
+                         "--iterations", "6", "--max-lost", "100"]) == 0
+    rig = bpy.context.scene.smd_handcap_rig
+    assert "rig_id" in rig.data
+    solve = import_module(ext.__name__ + ".operators.solve")
+    res = solve.get_result(rig)
+    assert res["mode"] == "RETARGET" and res["side"] == "right"
+    action = bpy.data.actions["grab"]
+    bag = action.layers[0].strips[0].channelbag(action.slots[0])
+    keyed = {fc.data_path.split('"')[1] for fc in bag.fcurves if fc.data_path.startswith("pose.bones")}
+    assert "f_index.02.R" in keyed and not any(k.startswith(("DEF-", "ORG-", "MCH-")) for k in keyed)
+    assert out.is_file()
