@@ -6,7 +6,7 @@ DEMO := build/demo_take
 
 venv: .venv/.installed
 
-.venv/.installed: requirements.txt
+.venv/.installed: requirements.txt Makefile
 	python3 -m venv .venv
 	.venv/bin/pip install -q --disable-pip-version-check -r requirements.txt
 	# `python -m smd_handcap` from any folder: the checkout on the venv's path

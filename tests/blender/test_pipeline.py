@@ -137,3 +137,35 @@ def test_many_takes_a_result_and_an_action_each(ext, take_and_result, tmp_path, 
     assert {"wave", "wave_b"} <= set(bpy.data.actions.keys())
     cams = [o for o in bpy.context.scene.objects if o.type == "CAMERA"]
     assert len(cams) == 2                                            # one per take
+
+
+def test_an_all_zero_take_fails_over_max_lost(ext, tmp_path, capsys):
+    import cv2
+    take = tmp_path / "empty"
+    (take / "depth").mkdir(parents=True)
+    (take / "intrinsics.json").write_text('{"width": 64, "height": 48, "fx": 50, "fy": 50, '
+                                          '"cx": 32, "cy": 24, "depth_scale": 0.001, "fps": 30}')
+    for i in range(4):
+        cv2.imwrite(str(take / "depth" / f"{i:06d}.png"), np.zeros((48, 64), np.uint16))
+    out = tmp_path / "o.blend"
+    assert _run(ext, [take, "--save", out, "--forward", "--iterations", "3"]) == 1
+    assert "4 of 4 frames lost" in capsys.readouterr().err and not out.exists()
+
+
+def test_a_mesh_without_vertex_groups(ext, scene):
+    """A hand rig whose mesh has no weights: as the model it is refused naming the mesh; on
+    Auto it is retargeted (tracked with the performer's hand) instead of losing every frame."""
+    import bpy
+
+    from tests import blender_env
+    rc = import_module(ext.__name__ + ".operators.rig_control")
+    arm = blender_env.builtin_hand()
+    mesh = next(o for o in scene.objects if o.type == "MESH")
+    mesh.vertex_groups.clear()
+    assert rc.rig_kind(arm) == "UNSKINNED" and rc.resolve_mode(arm) == "RETARGET"
+    arm.smd_handcap_rig.mode = "MODEL"
+    bpy.context.view_layer.objects.active = arm
+    with pytest.raises(RuntimeError, match=rf"{mesh.name}.*no vertex groups"):
+        bpy.ops.smd_handcap.use_rig()
+    arm.smd_handcap_rig.mode = "AUTO"
+    assert bpy.ops.smd_handcap.use_rig() == {"FINISHED"}
