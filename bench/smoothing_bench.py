@@ -10,12 +10,14 @@ and turned into keypoints with the hand the tracker calibrated:
 - raw: as tracked;
 - adaptive: the paper's adaptive linear filter at the bake's default strength 0.5
   (track/filter.py), and at strength 1.0;
-- Butterworth: 2nd order, zero phase (filtfilt), cut-off `BUTTER_HZ`;
-- One Euro (Casiez et al. 2012): min cut-off `EURO_MIN_HZ`, β `EURO_BETA`, run forward.
+- Butterworth: 2nd order, zero phase (filtfilt), its cut-off the best of `BUTTER_SWEEP`;
+- One Euro (Casiez et al. 2012), run forward (causal), min cut-off and β the best of
+  `EURO_SWEEP` (both baselines tuned on these very takes: an optimistic comparison).
 
-Per take: the mean keypoint error against the truth (mm), the jitter (the mean absolute
-second difference of the keypoints over time, mm / frame², the truth's own alongside) and
-the worst frame (the largest per-frame mean keypoint error). The targets: the adaptive
+Per take: the mean keypoint error against the truth (mm), the worst frame (the largest
+per-frame mean keypoint error), the jitter (the mean absolute second difference of the
+keypoints over time, mm / frame²; the truth's own alongside: a fast motion has much) and the
+jitter of the error (keypoints − truth: the tracker's noise left). The targets: the adaptive
 filter lowers the mean error, halves the jitter and raises the fast take's worst frame by
 under 2 mm. A PNG plots one joint (the index fingertip's depth) raw / adaptive / truth.
 """
@@ -88,11 +90,17 @@ def adaptive(params, lost=None, fps: float = 30.0, strength: float = 1.0) -> np.
     return adaptive_filter(params, lost, strength=strength, fps=fps)
 
 
-def smoothed(params, lost, fps=30.0) -> dict:
+BUTTER_SWEEP = (4.0, 6.0, 8.0, 10.0)                       # Hz
+EURO_SWEEP = tuple((m, b) for m in (1.0, 2.0, 4.0, 8.0) for b in (0.1, 1.0, 10.0))
+
+
+def smoothed(params, lost, fps=30.0, butter_hz: float = BUTTER_HZ,
+             euro=(EURO_MIN_HZ, EURO_BETA)) -> dict:
     """Every filter of the table; 'adaptive' is the bake's default strength (0.5)."""
     return {"raw": np.asarray(params, float), "adaptive": adaptive(params, lost, fps, 0.5),
             "adaptive 1.0": adaptive(params, lost, fps, 1.0),
-            "butterworth": butterworth(params, lost, fps), "one euro": one_euro(params, lost, fps)}
+            "butterworth": butterworth(params, lost, fps, butter_hz),
+            "one euro": one_euro(params, lost, fps, euro[0], euro[1])}
 
 
 def jitter_mm(kp: np.ndarray) -> float:
@@ -103,13 +111,26 @@ def jitter_mm(kp: np.ndarray) -> float:
 
 
 def scores(model, tracks: dict, gt_kp: np.ndarray) -> dict:
+    """Per filter: mean error, worst frame (mm), jitter of the keypoints and of their error
+    (the part of the jitter that is the tracker's noise, not the motion), mm / frame²."""
     out = {}
     for name, p in tracks.items():
         kp = kinematics.keypoints(model, p)
         per_frame = np.linalg.norm(kp - gt_kp, axis=-1).mean(axis=1) * 1000
         out[name] = {"mean": float(per_frame.mean()), "jitter": jitter_mm(kp),
-                     "worst": float(per_frame.max()), "kp": kp}
+                     "noise": jitter_mm(kp - gt_kp), "worst": float(per_frame.max()), "kp": kp}
     return out
+
+
+def _best(tracked, make, configs):
+    """The config of `make(params, lost, cfg)` with the lowest mean error over the takes."""
+    def mean_error(cfg):
+        errs = []
+        for _, model, params, lost, gt in tracked:
+            kp = kinematics.keypoints(model, make(params, lost, cfg))
+            errs.append(np.linalg.norm(kp - gt, axis=-1).mean() * 1000)
+        return float(np.mean(errs))
+    return min(configs, key=mean_error)
 
 
 def track(path: Path):
@@ -171,32 +192,51 @@ def main(argv=None) -> int:
                                          / "smoothing.png"))
     args = ap.parse_args(argv)
     hands = (("built-in", {}), ("other hand", dict(hand_scale=0.9, perturb=0.06)))
-    print(f"Smoothing (both ways tracked, {args.frames} frames, 320x240): keypoint error mean / "
-          "worst frame (mm), jitter (mm/frame²)")
-    print(f"{'take':24s} " + " ".join(f"{f:>22s}" for f in FILTERS) + f" {'truth jitter':>13s}")
-    totals = {f: [] for f in FILTERS}
-    plotted = False
+    tracked = []
     for motion in args.motions.split(","):
         for label, kw in hands:
             path = take_path(motion, 320, 240, args.frames, **kw)
             model, params, lost = track(path)
             with np.load(path / "gt.npz") as z:
                 gt = z["keypoints"][:len(params)]
-            s = scores(model, smoothed(params, lost), gt)
-            cells = " ".join(f"{s[f]['mean']:6.2f} /{s[f]['worst']:6.2f} j{s[f]['jitter']:5.2f}"
-                             for f in FILTERS)
-            print(f"{motion + ' ' + label:24s} {cells} {jitter_mm(gt):13.2f}", flush=True)
-            for f in FILTERS:
-                totals[f].append(s[f])
-            if motion == "fast" and not plotted:
-                tip = dofs.KEYPOINT_NAMES.index("index_tip")
-                plot_png(Path(args.png), gt[:, tip, 2], s["raw"]["kp"][:, tip, 2],
-                         s["adaptive"]["kp"][:, tip, 2], f"fast take, {label}: index fingertip depth")
-                plotted = True
-    print(f"{'mean over takes':24s} " + " ".join(
-        f"{np.mean([t['mean'] for t in totals[f]]):6.2f} /{np.mean([t['worst'] for t in totals[f]]):6.2f} "
-        f"j{np.mean([t['jitter'] for t in totals[f]]):5.2f}" for f in FILTERS))
-    if plotted:
+            tracked.append((f"{motion} {label}", model, params, lost, gt))
+    butter_hz = _best(tracked, lambda p, lost, c: butterworth(p, lost, 30.0, c), BUTTER_SWEEP)
+    euro = _best(tracked, lambda p, lost, c: one_euro(p, lost, 30.0, *c), EURO_SWEEP)
+    results = [(name, scores(model, smoothed(params, lost, butter_hz=butter_hz, euro=euro), gt), gt)
+               for name, model, params, lost, gt in tracked]
+    print(f"Smoothing, {len(tracked)} takes tracked both ways ({args.frames} frames, 320x240), "
+          f"Butterworth {butter_hz:g} Hz and One Euro (min {euro[0]:g} Hz, beta {euro[1]:g}) "
+          "tuned on these takes")
+    print("keypoint error, mean / worst frame (mm):")
+    print(f"{'take':20s} " + " ".join(f"{f:>15s}" for f in FILTERS))
+    for name, s_, _ in results:
+        print(f"{name:20s} " + " ".join(f"{s_[f]['mean']:6.2f} / {s_[f]['worst']:6.2f}" for f in FILTERS))
+    print(f"{'mean':20s} " + " ".join(
+        f"{np.mean([r[1][f]['mean'] for r in results]):6.2f} / "
+        f"{np.mean([r[1][f]['worst'] for r in results]):6.2f}" for f in FILTERS))
+    print("jitter of the keypoints / of their error (mm/frame^2; the truth's own in the last column):")
+    print(f"{'take':20s} " + " ".join(f"{f:>15s}" for f in FILTERS) + f" {'truth':>6s}")
+    for name, s_, gt in results:
+        print(f"{name:20s} " + " ".join(f"{s_[f]['jitter']:6.2f} / {s_[f]['noise']:6.2f}" for f in FILTERS)
+              + f" {jitter_mm(gt):6.2f}")
+    print(f"{'mean':20s} " + " ".join(
+        f"{np.mean([r[1][f]['jitter'] for r in results]):6.2f} / "
+        f"{np.mean([r[1][f]['noise'] for r in results]):6.2f}" for f in FILTERS))
+    raw_m = np.mean([r[1]["raw"]["mean"] for r in results])
+    ad_m = np.mean([r[1]["adaptive"]["mean"] for r in results])
+    raw_n = np.mean([r[1]["raw"]["noise"] for r in results])
+    ad_n = np.mean([r[1]["adaptive"]["noise"] for r in results])
+    fast = [r for r in results if r[0].startswith("fast")]
+    worse = max((r[1]["adaptive"]["worst"] - r[1]["raw"]["worst"] for r in fast), default=float("nan"))
+    print(f"targets (the bake's adaptive filter, strength 0.5): mean error {raw_m:.2f} -> {ad_m:.2f} mm "
+          f"({'lower' if ad_m < raw_m else 'NOT lower'}); noise jitter x{ad_n / raw_n:.2f} "
+          f"({'halved' if ad_n <= 0.5 * raw_n else 'NOT halved'}); fast take's worst frame "
+          f"{worse:+.2f} mm ({'under' if worse < 2 else 'NOT under'} +2 mm)")
+    if fast:
+        name, s_, gt = fast[0]
+        tip = dofs.KEYPOINT_NAMES.index("index_tip")
+        plot_png(Path(args.png), gt[:, tip, 2], s_["raw"]["kp"][:, tip, 2], s_["adaptive"]["kp"][:, tip, 2],
+                 f"{name}: index fingertip depth")
         print(f"plot: {args.png}")
     return 0
 
