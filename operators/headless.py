@@ -347,6 +347,11 @@ def _take_result(context, args, i, take, camera, arm, mode, log, notes):
         result = get_result(arm)
         result["mode"] = None                   # tracked outside: bake as the rig asks
         return result, 0.0
+    from .rig_control import BakeError, check_take_side
+    try:
+        check_take_side(arm, take_dir)             # before minutes of solving
+    except BakeError as exc:
+        raise JobError(str(exc)) from None
     if args.frames:
         try:
             a, _, b = args.frames.partition("-")

@@ -141,3 +141,31 @@ def check_driven(arm, names) -> None:
                         if target else "")
                 raise BakeError(f"bone {n!r} of {arm.name!r} is driven by its {c.type} "
                                 f"constraint {c.name!r}{hint}; keys on it would not move the rig")
+
+
+def rig_side(arm) -> str | None:
+    """The side of the hand the rig is used as: the stored side, else its mapped bones'
+    names, else (a hand rig used as the model) its geometry; None when it cannot say."""
+    side = stored_side(arm)
+    if side:
+        return side
+    try:
+        mode = resolve_mode(arm)
+        if mode == "RETARGET":
+            return rig_side_from_names(retarget_mapping(arm, None))
+        mapping = rig_read.stored_mapping(arm)
+        side = rig_side_from_names(mapping) if len(mapping) == len(MODEL_BONES) else None
+        return side or rig_read.read_rig(arm).side
+    except (BakeError, MappingError, ValueError):
+        return None
+
+
+def check_take_side(arm, take_path) -> None:
+    """BakeError when the take says which hand it shows and the rig is the other one."""
+    from ..smd_handcap.io.result_record import take_name, take_side
+    want = take_side(take_path)
+    have = rig_side(arm) if want else None
+    if want and have and want != have:
+        raise BakeError(f"the take {take_name(take_path)!r} shows a {want} hand but the rig "
+                        f"{arm.name!r} is a {have} hand: use a {want}-hand rig (or the "
+                        f"built-in {want} hand: --side {want})")

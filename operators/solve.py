@@ -381,7 +381,16 @@ class SMDHAND_OT_solve(bpy.types.Operator):
             return False
         return True
 
+    @staticmethod
+    def _check_side(context):
+        from .rig_control import check_take_side
+        try:
+            check_take_side(scene_rig(context), context.scene.smd_handcap.take_path)
+        except ValueError as exc:
+            raise SolveError(str(exc)) from None
+
     def _make_job(self, context):
+        self._check_side(context)
         if not self.properties.is_property_set("init_mode"):
             self.init_mode = context.scene.smd_handcap.init_mode
         rng = (None, None) if self.use_scene_range else (-10**9, 10**9)
@@ -389,6 +398,7 @@ class SMDHAND_OT_solve(bpy.types.Operator):
 
     def execute(self, context):
         try:
+            self._check_side(context)
             if not self.properties.is_property_set("init_mode"):
                 self.init_mode = context.scene.smd_handcap.init_mode
             rng = (None, None) if self.use_scene_range else (-10**9, 10**9)

@@ -169,3 +169,19 @@ def test_a_mesh_without_vertex_groups(ext, scene):
         bpy.ops.smd_handcap.use_rig()
     arm.smd_handcap_rig.mode = "AUTO"
     assert bpy.ops.smd_handcap.use_rig() == {"FINISHED"}
+
+
+def test_left_take_on_the_right_builtin_hand_fails_before_solving(ext, tmp_path, capsys):
+    import bpy
+
+    from smd_handcap.synth import synth_take
+    left = synth_take(tmp_path / "left_take", motion="grasp", frames=3, width=64, height=48,
+                      side="left")
+    assert _run(ext, [left, "--save", tmp_path / "o.blend"]) == 1
+    err = capsys.readouterr().err
+    assert "'left_take' shows a left hand" in err and "'Hand.R' is a right hand" in err
+    assert "--side left" in err and "solved" not in err
+    assert not (tmp_path / "o.blend").exists()
+    # the Solve operator says the same, without solving
+    with pytest.raises(RuntimeError, match="shows a left hand"):
+        bpy.ops.smd_handcap.solve()
