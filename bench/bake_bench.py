@@ -4,8 +4,9 @@
     .venv/bin/python -m bench.bake_bench --bake     # bake of 1000 frames only (target < 1 s)
     .venv/bin/python -m bench.bake_bench --e2e --frames 300 --width 320 --height 240
 
-1. Bake: 1000 frames of random params onto the built-in hand, every bone (16 bones x 10
-   channels = 160 F-curves, 160k keys), through `bake_action`.
+1. Bake: 1000 frames of random params onto the built-in hand, every moving channel (the
+   palm's location and rotation, every bone's rotation: 67 F-curves, 67k keys; no key
+   reduction), through `bake_action`.
 2. End to end: a synthetic take (smd_handcap.synth) imported, solved, baked and saved as
    .blend headless (operators/headless.job); prints the total time and the share spent
    outside the solver (import, rig reading, pose display, bake, save).

@@ -45,8 +45,8 @@ def enabled_addon():
 def enable_from_checkout():
     """Enable the extension from this checkout inside bpy; returns its root package."""
     _isolate_user_resources()
-    import addon_utils  # importable only once bpy is
     import bpy
+    addon_utils = importlib.import_module("addon_utils")   # importable only once bpy is
 
     if ADDON not in bpy.context.preferences.addons:
         repo_dir = Path(tempfile.mkdtemp(prefix="smd_handcap_repo_"))

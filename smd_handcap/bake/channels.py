@@ -56,6 +56,23 @@ class Skeleton:
         return out
 
 
+def affine_inverse(m: np.ndarray) -> np.ndarray:
+    """(...,4,4) inverse of affine matrices (last row 0 0 0 1), by the 3×3 adjugate: no
+    LAPACK call per matrix (np.linalg.inv on a batch of small matrices is slow)."""
+    m = np.asarray(m, float)
+    a = m[..., :3, :3]
+    c0 = np.cross(a[..., :, 1], a[..., :, 2])
+    c1 = np.cross(a[..., :, 2], a[..., :, 0])
+    c2 = np.cross(a[..., :, 0], a[..., :, 1])
+    det = np.sum(a[..., :, 0] * c0, axis=-1)
+    inv_a = np.stack([c0, c1, c2], axis=-2) / det[..., None, None]
+    out = np.zeros(m.shape)
+    out[..., :3, :3] = inv_a
+    out[..., :3, 3] = -np.einsum("...ij,...j->...i", inv_a, m[..., :3, 3])
+    out[..., 3, 3] = 1.0
+    return out
+
+
 def poses_from_targets(skel: Skeleton, targets: dict, follow: dict | None = None,
                        n: int | None = None) -> dict:
     """{name: (F,4,4) pose} for every bone: targets as given, `follow` bones rigid with the
@@ -104,7 +121,7 @@ def basis_from_targets(skel: Skeleton, targets: dict, follow: dict | None = None
             chain = np.broadcast_to(skel.rest[name], (n, 4, 4))
         else:
             chain = pose[p] @ (np.linalg.inv(skel.rest[p]) @ skel.rest[name])
-        out[name] = np.linalg.inv(chain) @ pose[name]
+        out[name] = affine_inverse(chain) @ pose[name]
     return out
 
 
