@@ -28,7 +28,7 @@ import inspect
 
 import bpy
 import numpy as np
-from bpy.props import BoolProperty, FloatProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 
 from ..smd_handcap.bake import channels as chan
 from ..smd_handcap.bake import keys as keyred
@@ -166,9 +166,24 @@ def pose_channels(armature_obj, model, params: np.ndarray, camera_world=None,
 
 # ---- smoothing ------------------------------------------------------------------------------
 
-def smooth_params(params: np.ndarray, lost=None, strength: float = 1.0, fps: float | None = None):
+SMOOTHERS = ("ADAPTIVE", "BUTTERWORTH")
+
+
+def smooth_params(params: np.ndarray, lost=None, strength: float = 1.0, fps: float | None = None,
+                  method: str = "ADAPTIVE"):
     """The core adaptive filter when it exists (`smd_handcap.track.filter.adaptive_filter`), blended
-    with the raw motion by `strength`; returns (params, used_filter: bool)."""
+    with the raw motion by `strength`, or (`method='BUTTERWORTH'`) the zero-phase low-pass of
+    smd_handcap/bake/smoothing.py blended the same way; returns (params, used_filter: bool)."""
+    if method == "BUTTERWORTH":
+        from ..smd_handcap.bake.smoothing import butterworth
+        params = np.asarray(params, float)
+        lost = np.zeros(len(params), bool) if lost is None else np.asarray(lost, bool)
+        low = butterworth(params, lost, fps=fps or 30.0)
+        base = params.copy()
+        base[:, dofs.ROTATION] = np.unwrap(base[:, dofs.ROTATION], axis=0)
+        return base + strength * (low - base), True
+    if method != "ADAPTIVE":
+        raise ValueError(f"unknown smoothing {method!r} (use {', '.join(SMOOTHERS)})")
     try:
         from ..smd_handcap.track.filter import adaptive_filter
     except ImportError:
@@ -236,7 +251,8 @@ def _levers(armature_obj, bone_names, mapping: dict, rig_scale) -> dict:
 
 def bake_action(armature_obj, model, params, frames, name: str, *, camera_world=None,
                 rig_scale=1.0, hand_scale=None, lost=None, smooth: bool = False,
-                strength: float = 1.0, nla: bool | None = False, nla_name: str | None = None,
+                strength: float = 1.0, smoothing: str = "ADAPTIVE",
+                nla: bool | None = False, nla_name: str | None = None,
                 assign: bool = True, mode: str = "MODEL", mapping: dict | None = None,
                 wrist: str = "AUTO", tolerance_mm: float = 0.0, notes: list | None = None):
     """Write a NEW action keying the rig to `params (F,26)` at scene `frames (F,)`.
@@ -258,7 +274,8 @@ def bake_action(armature_obj, model, params, frames, name: str, *, camera_world=
     lost = np.zeros(len(frames), bool) if lost is None else np.asarray(lost, bool).ravel()
     if smooth:
         render = bpy.context.scene.render
-        params, _ = smooth_params(params, lost, strength, fps=render.fps / render.fps_base)
+        params, _ = smooth_params(params, lost, strength, fps=render.fps / render.fps_base,
+                                  method=smoothing)
     keyed = rig_channels(armature_obj, model, params, mode=mode, mapping=mapping,
                          camera_world=camera_world, rig_scale=rig_scale, hand_scale=hand_scale,
                          wrist=wrist)
@@ -370,7 +387,8 @@ def check_side(res: dict, rig_side: str | None, rig_name: str, take_side: str | 
 
 def bake_result(context, arm, res: dict, *, name: str | None = None, smooth: bool = True,
                 strength: float = 0.5, nla: bool | None = None, mode: str | None = None,
-                wrist: str = "AUTO", tolerance_mm: float = 0.0, notes: list | None = None):
+                wrist: str = "AUTO", tolerance_mm: float = 0.0, notes: list | None = None,
+                smoothing: str = "ADAPTIVE"):
     """Bake a stored or loaded result onto `arm` the way the rig is used; returns the action."""
     from ..smd_handcap.io.result_record import take_side
     from .solve import rig_use
@@ -386,8 +404,10 @@ def bake_result(context, arm, res: dict, *, name: str | None = None, smooth: boo
     return bake_action(arm, model, res["params"], res["frames"], name or take_name,
                        camera_world=res["camera_world"], rig_scale=rig_scale,
                        hand_scale=res["hand_scale"] if mode == "MODEL" else None,
-                       lost=res["lost"], smooth=smooth, strength=strength,
-                       nla=nla if mode == "MODEL" else (None if nla is None else nla),
+                       lost=res["lost"], smooth=smooth, strength=strength, smoothing=smoothing,
+                       # a hand rig's takes replace each other as its action; a character's
+                       # capture goes on its own NLA track when the body has an action
+                       nla=bool(nla) if mode == "MODEL" else nla,
                        nla_name=take_name, mode=mode,
                        mapping=mapping if mode == "RETARGET" else None, wrist=wrist,
                        tolerance_mm=tolerance_mm, notes=notes)
@@ -409,6 +429,11 @@ class SMDHAND_OT_bake(bpy.types.Operator):
                          description="Smooth with the adaptive filter before baking (when available)")
     nla: BoolProperty(name="Push to NLA", default=False,
                       description="Put the action on a new NLA strip named after the take")
+    smoothing: EnumProperty(
+        name="Filter", default='ADAPTIVE',
+        items=(('ADAPTIVE', "Adaptive", "The paper's adaptive linear filter (keeps fast motion)"),
+               ('BUTTERWORTH', "Low-pass", "Zero-phase Butterworth at 6 Hz: measured smoother "
+                                           "and closer to the truth on the benchmark takes")))
     tolerance_mm: FloatProperty(name="Key Tolerance (mm)", default=0.5, min=0.0, soft_max=5.0,
                                 description="Keep only the keys needed to stay within this "
                                             "distance at the fingertips (0: every frame)")
@@ -450,7 +475,7 @@ class SMDHAND_OT_bake(bpy.types.Operator):
                                  strength=prefs.filter_strength if prefs else 0.5,
                                  nla=True if self.nla else None,
                                  wrist=arm.smd_handcap_rig.wrist, tolerance_mm=self.tolerance_mm,
-                                 notes=notes)
+                                 notes=notes, smoothing=self.smoothing)
         except (ValueError, KeyError) as exc:
             self.report({'ERROR'}, str(exc.args[0]) if isinstance(exc, KeyError) and exc.args
                         else str(exc))

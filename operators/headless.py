@@ -73,6 +73,9 @@ def make_parser(prog: str) -> argparse.ArgumentParser:
                         "lost (default 20)")
     p.add_argument("--force", action="store_true", help="replace outputs that already exist")
     p.add_argument("--no-smooth", action="store_true", help="bake the raw motion, unfiltered")
+    p.add_argument("--filter", choices=("adaptive", "lowpass"), default="adaptive",
+                   help="smoothing: the paper's adaptive filter (default) or a zero-phase 6 Hz "
+                        "low-pass (smoother and closer to the truth in bench.smoothing_bench)")
     p.add_argument("--action", metavar="NAME", help="name of the baked action (default: the take's)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
@@ -386,7 +389,8 @@ def _bake_take(context, args, arm, result, take_dir, notes):
         action = bake_result(context, arm, result, name=args.action or take_name(take_dir),
                              smooth=smooth, strength=prefs.filter_strength if prefs is not None else 0.5,
                              wrist=arm.smd_handcap_rig.wrist, tolerance_mm=args.tolerance,
-                             notes=notes)
+                             notes=notes,
+                             smoothing="BUTTERWORTH" if args.filter == "lowpass" else "ADAPTIVE")
     except ValueError as exc:
         raise JobError(str(exc)) from None
     scene = context.scene

@@ -342,3 +342,16 @@ def test_a_result_per_take(ext, rig):
     assert solve.get_result(arm)["take_name"] == "two"
     assert bpy.ops.smd_handcap.bake(smooth=False) == {"FINISHED"}
     assert arm.animation_data.action.name == "two"
+
+
+def test_lowpass_smoothing_option(ext, rig):
+    from smd_handcap.bake.smoothing import butterworth
+    bake = import_module(ext.__name__ + ".operators.bake")
+    rng = np.random.default_rng(4)
+    params = np.repeat(_params(1, seed=8), 40, axis=0) + rng.normal(0, 0.02, (40, 26))
+    params[:, :3] = params[0, :3]
+    got, used = bake.smooth_params(params, None, strength=1.0, fps=30.0, method="BUTTERWORTH")
+    assert used
+    np.testing.assert_allclose(got[:, 6:], butterworth(params, np.zeros(40, bool))[:, 6:], atol=1e-12)
+    with pytest.raises(ValueError, match="unknown smoothing"):
+        bake.smooth_params(params, None, method="GAUSS")

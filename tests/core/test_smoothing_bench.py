@@ -52,3 +52,14 @@ def test_plot_is_written(tmp_path):
     sb.plot_png(tmp_path / "p.png", x, x + 0.01, x, "test")
     img = cv2.imread(str(tmp_path / "p.png"))
     assert img is not None and img.shape == (360, 900, 3) and (img < 128).any()
+
+
+def test_the_bakes_lowpass_option_is_the_benchs_butterworth():
+    from smd_handcap.bake.smoothing import butterworth
+    truth, noisy = _noisy(seed=3)
+    lost = np.zeros(len(noisy), bool)
+    np.testing.assert_allclose(sb.butterworth(noisy, lost), butterworth(noisy, lost))
+    model = default_hand("right")
+    s = sb.scores(model, {"raw": noisy, "low": butterworth(noisy, lost)},
+                  kinematics.keypoints(model, truth))
+    assert s["low"]["noise"] < 0.5 * s["raw"]["noise"]
