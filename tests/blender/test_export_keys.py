@@ -27,8 +27,12 @@ def _heads(arm, names=None):
 
 
 def _reimport(path):
+    """Import `path` into an empty file at the exporting scene's frame rate (glTF keeps
+    time in seconds)."""
     import bpy
+    fps, base = bpy.context.scene.render.fps, bpy.context.scene.render.fps_base
     bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.context.scene.render.fps, bpy.context.scene.render.fps_base = fps, base
     if path.suffix == ".fbx":
         bpy.ops.import_scene.fbx(filepath=str(path), anim_offset=0)
     elif path.suffix == ".glb":
