@@ -1,12 +1,19 @@
-"""The whole job without a UI: import a take, solve it, bake, save and export.
+"""The whole job without a UI: import a take, solve it (or read its --result), bake, save
+and export.
 
-    blender -b -c smd_handcap track TAKE [--rig FILE.blend] [--save OUT.blend] [--export OUT.fbx]
-    .venv/bin/python -m smd_handcap bake TAKE --save OUT.blend [--export OUT.glb]
+    blender -b -c smd_handcap track|bake TAKE [--rig FILE.blend] [--save OUT.blend] [--export OUT.fbx]
+    .venv/bin/python -m smd_handcap bake TAKE --result RES.npz --save OUT.blend [--export OUT.glb]
+    .venv/bin/python -m smd_handcap bake T1 T2 --result R1.npz --result R2.npz --export "{take}.fbx"
 
-`run(argv, prog)` is shared by the `-c` command (cli.py) and the bpy-wheel path
-(smd_handcap/bpy_bridge.py). Exit codes: 0 done, 1 failed (one line on stderr saying why),
-2 bad arguments (argparse's usage), 0 for --help. Outputs are written under a temporary
-name and renamed when complete, so a failed run never leaves a half-written file.
+The rig is used the way it asks (rig_control.resolve_mode; --mode to choose): a lone hand
+rig is the model, a character or a Rigify rig is retargeted (--wrist, --fingers-only,
+--performer HAND.npz). `run(argv, prog)` is shared by the `-c` command (cli.py) and the
+bpy-wheel path (smd_handcap/bpy_bridge.py). Exit codes: 0 done, 1 failed (one line on
+stderr saying why: also more than --max-lost % of a take's frames lost, an output that
+exists without --force, the source rig as an output, a take and a rig of different
+hands), 2 bad arguments (argparse's usage), 0 for --help. Every output of a run is written
+under a temporary name and all are renamed together once each is complete: a failed run
+leaves nothing new behind and the files that were there as they were.
 """
 from __future__ import annotations
 
