@@ -125,7 +125,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     # parsed by the Blender side (operators/headless.py); listed here for --help only
     sub.add_parser("bake", add_help=False, help="bake a take onto a rig in Blender via the bpy "
-                   "wheel (TAKE --save OUT.blend [--export OUT.fbx|.bvh|.glb]; see 'bake --help')")
+                   "wheel (TAKE [--result RES.npz] [--rig RIG.blend] --save OUT.blend "
+                   "[--export OUT.fbx|.bvh|.glb]; --result bakes a tracked result without "
+                   "solving again; see 'bake --help')")
     return p
 
 
