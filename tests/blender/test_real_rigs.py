@@ -205,3 +205,26 @@ def test_headless_bake_onto_a_rigify_file_with_no_other_flag(ext, rigify_file, t
     keyed = {fc.data_path.split('"')[1] for fc in bag.fcurves if fc.data_path.startswith("pose.bones")}
     assert "f_index.02.R" in keyed and not any(k.startswith(("DEF-", "ORG-", "MCH-")) for k in keyed)
     assert out.is_file()
+
+
+@pytest.mark.slow
+def test_solve_and_bake_operators_retarget_onto_a_character(ext, scene, tmp_path):
+    """In Blender: Use Rig on a Mixamo body picks Retarget, Solve tracks with the built-in
+    hand (the rig's mapping for the preview), Bake keys rotations on its own NLA track."""
+    import bpy
+
+    from smd_handcap.synth import synth_take
+    _, rc, solve = _mods(ext)
+    take = synth_take(tmp_path / "grab", motion="grasp", frames=4, width=96, height=72)
+    assert bpy.ops.smd_handcap.import_take(directory=str(take)) == {"FINISHED"}
+    arm, names = rig_support.mixamo_body("right")
+    rig_support.skin_boxes(arm, [b.name for b in arm.data.bones if b.use_deform])
+    body = rig_support.key_body(arm, "mixamorig:Spine", frames=(1, 4))
+    bpy.context.view_layer.objects.active = arm
+    assert bpy.ops.smd_handcap.use_rig() == {"FINISHED"}
+    assert bpy.ops.smd_handcap.solve(init_mode="AUTO") == {"FINISHED"}
+    res = solve.get_result(arm)
+    assert res["mode"] == "RETARGET" and res["model"] == "built-in right hand"
+    assert bpy.ops.smd_handcap.bake(smooth=False) == {"FINISHED"}
+    ad = arm.animation_data
+    assert ad.action == body and ad.nla_tracks[-1].strips[0].action.name == "grab"
