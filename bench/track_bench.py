@@ -125,9 +125,9 @@ def run_to_run(frames: int, resolutions, motions, seeds=(1, 2), mismatched: bool
 
 def digit_lengths(frames: int, motions, votes: int = 0):
     """The ±6 % finger takes and the matched ones without per-digit length calibration
-    (`calibrate_digits=0`): what it gains where the proportions differ, what it costs
+    (`calibration.digit_frames=0`): what it gains where the proportions differ, what it costs
     where they do not (compare with the rows above)."""
-    print(f"\nWithout per-digit lengths (calibrate_digits={votes}, 320x240)")
+    print(f"\nWithout per-digit lengths (calibration.digit_frames={votes}, 320x240)")
     print(HEADER)
     for label, kw in (("fingers ±6%", dict(perturb=0.06)), ("matched", {})):
         for motion in motions:

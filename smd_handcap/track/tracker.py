@@ -282,7 +282,7 @@ class Tracker:
     def calibrated_model(self) -> HandModel:
         """The hand as calibrated so far: the given model resized by the voted hand size and
         stretched by the voted digit lengths. Tracking another take of the same person with
-        it, calibration off (`calibrate_frames=0`), starts from this hand: a take seen from
+        it, calibration off (`calibration.size_frames=0`), starts from this hand: a take seen from
         the back, where the lengths cannot be voted on and the size comes out small, gets
         the ones a palm-facing take measured."""
         return self.base_model.scaled(self.scale, self.digit_scale)
@@ -322,7 +322,7 @@ class Tracker:
 
     @property
     def _digit_sizing(self) -> bool:
-        """The size is known, fewer digit votes than `calibrate_digits`."""
+        """The size is known, fewer digit votes than `calibration.digit_frames`."""
         return len(self._digit_estimates) < self.settings.calibration.digit_frames and bool(self._scale_estimates)
 
     def _segment(self, depth, p):

@@ -1,0 +1,196 @@
+"""The bake's smoothing, measured (paper §5.4; issue 19 item 7).
+
+    .venv/bin/python -m bench.smoothing_bench [--frames 90] [--png build/bench/smoothing.png]
+
+Synthetic takes with ground truth (build/bench/, as the tracking benchmark makes them) are
+tracked both ways, as `track` does by default, with the built-in hand and with another hand
+(0.9× size, digit lengths ±6 %). Each take's solved parameters are then smoothed four ways
+and turned into keypoints with the hand the tracker calibrated:
+
+- raw: as tracked;
+- adaptive: the paper's adaptive linear filter at the bake's default strength 0.5
+  (track/filter.py), and at strength 1.0;
+- Butterworth: 2nd order, zero phase (filtfilt), its cut-off the best of `BUTTER_SWEEP`;
+- One Euro (Casiez et al. 2012), run forward (causal), min cut-off and β the best of
+  `EURO_SWEEP` (both baselines tuned on these very takes: an optimistic comparison).
+
+Per take: the mean keypoint error against the truth (mm), the worst frame (the largest
+per-frame mean keypoint error), the jitter (the mean absolute second difference of the
+keypoints over time, mm / frame²; the truth's own alongside: a fast motion has much) and the
+jitter of the error (keypoints − truth: the tracker's noise left). The targets: the adaptive
+filter lowers the mean error, halves the jitter and raises the fast take's worst frame by
+under 2 mm. A PNG plots one joint (the index fingertip's depth) raw / adaptive / truth.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from smd_handcap.bake.smoothing import BUTTER_HZ, EURO_BETA, EURO_MIN_HZ, butterworth, one_euro  # noqa: E402,F401
+from smd_handcap.model import dofs, kinematics  # noqa: E402
+
+FILTERS = ("raw", "adaptive", "adaptive 1.0", "butterworth", "one euro")
+
+
+def adaptive(params, lost=None, fps: float = 30.0, strength: float = 1.0) -> np.ndarray:
+    from smd_handcap.track.filter import adaptive_filter
+    return adaptive_filter(params, lost, strength=strength, fps=fps)
+
+
+BUTTER_SWEEP = (4.0, 6.0, 8.0, 10.0)                       # Hz
+EURO_SWEEP = tuple((m, b) for m in (1.0, 2.0, 4.0, 8.0) for b in (0.1, 1.0, 10.0))
+
+
+def smoothed(params, lost, fps=30.0, butter_hz: float = BUTTER_HZ,
+             euro=(EURO_MIN_HZ, EURO_BETA)) -> dict:
+    """Every filter of the table; 'adaptive' is the bake's default strength (0.5)."""
+    return {"raw": np.asarray(params, float), "adaptive": adaptive(params, lost, fps, 0.5),
+            "adaptive 1.0": adaptive(params, lost, fps, 1.0),
+            "butterworth": butterworth(params, lost, fps, butter_hz),
+            "one euro": one_euro(params, lost, fps, euro[0], euro[1])}
+
+
+def jitter_mm(kp: np.ndarray) -> float:
+    """Mean absolute second difference of (F,21,3) keypoints over time, mm / frame²."""
+    if len(kp) < 3:
+        return 0.0
+    return float(np.linalg.norm(np.diff(kp, 2, axis=0), axis=-1).mean() * 1000)
+
+
+def scores(model, tracks: dict, gt_kp: np.ndarray) -> dict:
+    """Per filter: mean error, worst frame (mm), jitter of the keypoints and of their error
+    (the part of the jitter that is the tracker's noise, not the motion), mm / frame²."""
+    out = {}
+    for name, p in tracks.items():
+        kp = kinematics.keypoints(model, p)
+        per_frame = np.linalg.norm(kp - gt_kp, axis=-1).mean(axis=1) * 1000
+        out[name] = {"mean": float(per_frame.mean()), "jitter": jitter_mm(kp),
+                     "noise": jitter_mm(kp - gt_kp), "worst": float(per_frame.max()), "kp": kp}
+    return out
+
+
+def _best(tracked, make, configs):
+    """The config of `make(params, lost, cfg)` with the lowest mean error over the takes."""
+    def mean_error(cfg):
+        errs = []
+        for _, model, params, lost, gt in tracked:
+            kp = kinematics.keypoints(model, make(params, lost, cfg))
+            errs.append(np.linalg.norm(kp - gt, axis=-1).mean() * 1000)
+        return float(np.mean(errs))
+    return min(configs, key=mean_error)
+
+
+def track(path: Path):
+    """(calibrated model, params (F,26), lost (F,)) of a take tracked both ways; kept beside
+    the take (smoothing_track.npz, smoothing_hand.npz) so the filters can be re-run."""
+    from smd_handcap.io.take import Take
+    from smd_handcap.model.default_hand import default_hand
+    from smd_handcap.model.hand_model import HandModel
+    from smd_handcap.track.session import TakeSolve
+    cache, hand = path / "smoothing_track.npz", path / "smoothing_hand.npz"
+    if cache.is_file() and hand.is_file():
+        with np.load(cache) as z:
+            return HandModel.load(hand), z["params"], z["lost"]
+    take = Take.open(path)
+    with np.load(path / "gt.npz") as z:
+        side = str(z["side"])
+    solve = TakeSolve(take, default_hand(side))
+    results = solve.run()
+    model = solve.tracker.calibrated_model()
+    params = np.array([r.params for r in results])
+    lost = np.array([r.lost for r in results], bool)
+    model.save(hand)
+    np.savez(cache, params=params, lost=lost)
+    return model, params, lost
+
+
+def plot_png(path: Path, truth, raw, filt, title: str) -> None:
+    """A line plot (cv2, no plotting library): truth black, raw red, adaptive blue."""
+    import cv2
+    w, h, m = 900, 360, 40
+    img = np.full((h, w, 3), 255, np.uint8)
+    allv = np.concatenate([truth, raw, filt]) * 1000
+    lo, hi = float(allv.min()), float(allv.max())
+    hi = hi if hi > lo else lo + 1
+
+    def pts(v):
+        x = m + np.arange(len(v)) * (w - 2 * m) / max(len(v) - 1, 1)
+        y = h - m - (v * 1000 - lo) / (hi - lo) * (h - 2 * m)
+        return np.stack([x, y], 1).astype(np.int32)
+
+    cv2.rectangle(img, (m, m), (w - m, h - m), (200, 200, 200), 1)
+    for v, colour in ((raw, (60, 60, 230)), (filt, (220, 120, 30)), (truth, (0, 0, 0))):
+        cv2.polylines(img, [pts(v)], False, colour, 2 if v is truth else 1, cv2.LINE_AA)
+    cv2.putText(img, title, (m, 25), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(img, "truth (black), raw (red), adaptive filter (blue); depth in mm, "
+                     f"{lo:.0f}..{hi:.0f}", (m, h - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
+                (60, 60, 60), 1, cv2.LINE_AA)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), img)
+
+
+def main(argv=None) -> int:
+    from bench.track_bench import take_path
+    ap = argparse.ArgumentParser(prog="python -m bench.smoothing_bench", description=__doc__.split("\n")[0])
+    ap.add_argument("--frames", type=int, default=90)
+    ap.add_argument("--motions", default="grasp,tap,fast,behind")
+    ap.add_argument("--png", default=str(Path(__file__).resolve().parents[1] / "build" / "bench"
+                                         / "smoothing.png"))
+    args = ap.parse_args(argv)
+    hands = (("built-in", {}), ("other hand", dict(hand_scale=0.9, perturb=0.06)))
+    tracked = []
+    for motion in args.motions.split(","):
+        for label, kw in hands:
+            path = take_path(motion, 320, 240, args.frames, **kw)
+            model, params, lost = track(path)
+            with np.load(path / "gt.npz") as z:
+                gt = z["keypoints"][:len(params)]
+            tracked.append((f"{motion} {label}", model, params, lost, gt))
+    butter_hz = _best(tracked, lambda p, lost, c: butterworth(p, lost, 30.0, c), BUTTER_SWEEP)
+    euro = _best(tracked, lambda p, lost, c: one_euro(p, lost, 30.0, *c), EURO_SWEEP)
+    results = [(name, scores(model, smoothed(params, lost, butter_hz=butter_hz, euro=euro), gt), gt)
+               for name, model, params, lost, gt in tracked]
+    print(f"Smoothing, {len(tracked)} takes tracked both ways ({args.frames} frames, 320x240), "
+          f"Butterworth {butter_hz:g} Hz and One Euro (min {euro[0]:g} Hz, beta {euro[1]:g}) "
+          "tuned on these takes")
+    print("keypoint error, mean / worst frame (mm):")
+    print(f"{'take':20s} " + " ".join(f"{f:>15s}" for f in FILTERS))
+    for name, s_, _ in results:
+        print(f"{name:20s} " + " ".join(f"{s_[f]['mean']:6.2f} / {s_[f]['worst']:6.2f}" for f in FILTERS))
+    print(f"{'mean':20s} " + " ".join(
+        f"{np.mean([r[1][f]['mean'] for r in results]):6.2f} / "
+        f"{np.mean([r[1][f]['worst'] for r in results]):6.2f}" for f in FILTERS))
+    print("jitter of the keypoints / of their error (mm/frame^2; the truth's own in the last column):")
+    print(f"{'take':20s} " + " ".join(f"{f:>15s}" for f in FILTERS) + f" {'truth':>6s}")
+    for name, s_, gt in results:
+        print(f"{name:20s} " + " ".join(f"{s_[f]['jitter']:6.2f} / {s_[f]['noise']:6.2f}" for f in FILTERS)
+              + f" {jitter_mm(gt):6.2f}")
+    print(f"{'mean':20s} " + " ".join(
+        f"{np.mean([r[1][f]['jitter'] for r in results]):6.2f} / "
+        f"{np.mean([r[1][f]['noise'] for r in results]):6.2f}" for f in FILTERS))
+    raw_m = np.mean([r[1]["raw"]["mean"] for r in results])
+    ad_m = np.mean([r[1]["adaptive"]["mean"] for r in results])
+    raw_n = np.mean([r[1]["raw"]["noise"] for r in results])
+    ad_n = np.mean([r[1]["adaptive"]["noise"] for r in results])
+    fast = [r for r in results if r[0].startswith("fast")]
+    worse = max((r[1]["adaptive"]["worst"] - r[1]["raw"]["worst"] for r in fast), default=float("nan"))
+    print(f"targets (the bake's adaptive filter, strength 0.5): mean error {raw_m:.2f} -> {ad_m:.2f} mm "
+          f"({'lower' if ad_m < raw_m else 'NOT lower'}); noise jitter x{ad_n / raw_n:.2f} "
+          f"({'halved' if ad_n <= 0.5 * raw_n else 'NOT halved'}); fast take's worst frame "
+          f"{worse:+.2f} mm ({'under' if worse < 2 else 'NOT under'} +2 mm)")
+    if fast:
+        name, s_, gt = fast[0]
+        tip = dofs.KEYPOINT_NAMES.index("index_tip")
+        plot_png(Path(args.png), gt[:, tip, 2], s_["raw"]["kp"][:, tip, 2], s_["adaptive"]["kp"][:, tip, 2],
+                 f"{name}: index fingertip depth")
+        print(f"plot: {args.png}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
