@@ -159,12 +159,12 @@ class Tracker:
     def _second_opinion(self, depth, p, iters, problem):
         """A track that fits doubtfully frame after frame (a hand fitted back to front, a
         palm slid onto the forearm or lagging a turning fist, fingers left behind as they
-        curl out of sight) is not lost by the thresholds, yet wrong: after `doubt_frames`
+        curl out of sight) is not lost by the thresholds, yet wrong: after `doubt.frames`
         such frames in a row the blob initialisation runs on this frame as well, and so do
-        solves from the tracked pose with its palm turned (`doubt_turn`) and with its long
+        solves from the tracked pose with its palm turned (`doubt.turn`) and with its long
         fingers curled and open; the best replaces the tracked pose if it fits clearly better (all
         judged on the blob's own segmentation, which does not depend on the tracked pose).
-        A second opinion that loses waits `doubt_cooldown` doubtful frames before the next."""
+        A second opinion that loses waits `doubt.cooldown` doubtful frames before the next."""
         s = self.settings
         if self._is_doubtful(problem.last_fit):
             self._doubt += 1
@@ -462,7 +462,7 @@ class Tracker:
         """(params, iterations, problem) of an SMD solve from p0 on this frame (`obs`: its
         observation if made already; `active`: the parameters solved, None all; `near`: step
         sizes fresh from the curvature at p0); `finish`: a tracking solve, whose pose the
-        deterministic steps of polish.py finish (`polish_steps`) before it votes on the size."""
+        deterministic steps of polish.py finish (`solve.polish_steps`) before it votes on the size."""
         skinning = posed = None
         if obs is None:
             obs, skinning, posed = self._segment(depth, p0)
@@ -489,8 +489,8 @@ class Tracker:
     def _initialise(self, depth):
         """From the start pose if one was given, else from the depth blob: each hypothesis
         solved for the palm alone, the best with the palm and the best with the back to the
-        camera solved in full (and, while the fit is doubtful, `init_retries` more), the best
-        fit then settled on its own segmentation (`init_settle`)."""
+        camera solved in full (and, while the fit is doubtful, `init.retries` more), the best
+        fit then settled on its own segmentation (`init.settle`)."""
         if self._start is not None:
             p, self._start = self._start, None
             self._last_good = p          # a given start that fits badly is recovered from, not
