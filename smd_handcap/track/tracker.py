@@ -19,6 +19,7 @@ from .._solver import solver
 from ..depth import segment
 from ..depth.camera import Intrinsics
 from ..depth.observation import make_observation
+from ..depth.planes import find_plane, remove_plane
 from ..fit.calibration import DIGIT_LIMITS, SCALE_LIMITS, fit_size, keypoint_scale, refine_digits, size_profile
 from ..fit.objective import DepthProblem
 from ..fit.polish import polish
@@ -70,6 +71,7 @@ class Tracker:
         self._doubt = 0             # doubtful frames in a row (see _second_opinion)
         self._doubt_needed = self.settings.doubt.frames
         self._fits: list[float] = []     # rms m of the frames that fit (`fit_level`)
+        self._plane_rng = np.random.default_rng(s.seed)      # RANSAC's draws (depth/planes.py)
         self._size_looks: list[float] = []   # rms m of the frames looked at for a size vote
         self._size_given = False             # the size came with the start pose's keypoints
 
@@ -115,6 +117,8 @@ class Tracker:
         if depth is not None and self.stride > 1:
             # a copy, not a strided view: every per-frame map is then made from contiguous rows
             depth = np.ascontiguousarray(depth[::self.stride, ::self.stride])
+        if depth is not None and self.settings.segment.plane_share > 0 and np.any(depth > 0):
+            depth = self._without_planes(depth)
         if depth is None or not np.any(depth > 0):
             return self._lost(t0, error or "no depth in frame")
         if self.params is None:
@@ -155,6 +159,13 @@ class Tracker:
         return FrameResult(params=p, keypoints=keypoints, lost=bool(lost),
                            seconds=time.perf_counter() - t0, iterations=iters,
                            residual_mm=rms * 1000, scale=self.scale, error=why)
+
+    def _without_planes(self, depth: np.ndarray) -> np.ndarray:
+        """The frame with the large plane it shows (a desk under the hand, a wall behind it)
+        taken out (depth/planes.py): the hand is then the nearest surface that is left."""
+        s = self.settings.segment
+        plane = find_plane(depth, self.intr, self._plane_rng, min_share=s.plane_share)
+        return depth if plane is None else remove_plane(depth, self.intr, plane, s.plane_tol)
 
     def _second_opinion(self, depth, p, iters, problem):
         """A track that fits doubtfully frame after frame (a hand fitted back to front, a
