@@ -86,7 +86,16 @@ class Take:
         self.frame_paths = frame_paths
 
     @classmethod
-    def open(cls, path) -> "Take":
+    def open(cls, path, format: str | None = None, options=None) -> "Take":
+        """Open a take: this exchange folder, or any camera format of `io/formats/` (a .bag,
+        .mkv, .r3d, Stray Scanner / TUM / image folder, .npy/.npz stack), detected from the
+        path unless `format` names it; `options` (formats.TakeOptions) gives what a format
+        may lack (intrinsics, depth scale, fps, confidence threshold). Raises TakeError."""
+        from .formats import open_take
+        return open_take(path, format, options)
+
+    @classmethod
+    def _open_folder(cls, path) -> "Take":
         """Validate the folder, intrinsics.json and frame list; frames are not loaded.
 
         The first frame is decoded once so a take of unreadable files (wrong format, size or
