@@ -29,7 +29,8 @@ class JobError(Exception):
 def make_parser(prog: str) -> argparse.ArgumentParser:
     from ..smd_handcap.cli import add_pass_arguments  # the core `track`'s own, as it has them
     p = argparse.ArgumentParser(prog=prog, description=DESCRIPTION)
-    p.add_argument("take", metavar="TAKE", help="take folder (intrinsics.json + depth/*.png)")
+    p.add_argument("take", metavar="TAKE", help="take: folder (intrinsics.json + depth/*.png) or a camera's "
+                   "recording (.bag, .mkv, .r3d, Stray Scanner / TUM / image folder, .npy/.npz)")
     p.add_argument("--rig", metavar="FILE.blend",
                    help="a .blend holding the hand rig (its scene's chosen rig, or its only "
                         "armature); default: the built-in hand")
@@ -49,6 +50,8 @@ def make_parser(prog: str) -> argparse.ArgumentParser:
     p.add_argument("--no-smooth", action="store_true", help="bake the raw motion, unfiltered")
     p.add_argument("--action", metavar="NAME", help="name of the baked action (default: the take's)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    from ..smd_handcap.io.formats.commands import add_take_arguments
+    add_take_arguments(p)                      # --format, --intrinsics ... (as the core's track)
     return p
 
 
@@ -68,9 +71,8 @@ def _outputs_ok(args) -> None:
             raise JobError(f"{o}: folder {parent} not found")
     if args.rig and not Path(args.rig).is_file():
         raise JobError(f"--rig {args.rig}: file not found")
-    if not Path(args.take).is_dir():
-        raise JobError(f"{args.take}: take folder not found" if not Path(args.take).exists()
-                       else f"{args.take}: not a folder")
+    if not Path(args.take).exists():
+        raise JobError(f"{args.take}: take folder not found")
 
 
 def _pick_rig(context, name: str | None):
@@ -150,7 +152,9 @@ def job(args, log) -> dict:
         _new_file(bpy.context)
     context = bpy.context
     try:
-        take, camera, _preview = import_take(context, args.take, frame_start=1)
+        from ..smd_handcap.io.formats.commands import options_from_args
+        fmt, options = options_from_args(args)
+        take, camera, _preview = import_take(context, args.take, frame_start=1, format=fmt, options=options)
     except TakeError as exc:
         raise JobError(str(exc)) from None
     if args.rig:

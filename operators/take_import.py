@@ -25,6 +25,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, Po
 from bpy_extras.io_utils import ImportHelper
 from mathutils import Matrix
 
+from ..smd_handcap.io.formats import FILE_SUFFIXES, FORMATS, TakeOptions
 from ..smd_handcap.io.take import FrameError, Take, TakeError
 
 PROP_TAKE = "smd_handcap_take"            # custom property: take folder (absolute path)
@@ -111,12 +112,26 @@ def make_camera(context, intr, name: str) -> bpy.types.Object:
 _takes: dict[str, Take] = {}
 
 
+PROP_OPTIONS = "smd_handcap_take_options"  # scene custom property: {take path: its --format/options JSON}
+
+
+def _saved_options(key: str):
+    """The format and options a take was imported with (kept in the scenes), or (None, None)."""
+    import json
+    for scene in bpy.data.scenes:
+        saved = json.loads(scene.get(PROP_OPTIONS, "{}")).get(key)
+        if saved:
+            return saved.pop("format", None), TakeOptions(**saved)
+    return None, None
+
+
 def open_take(path: str) -> Take:
-    """Take.open with a small cache (the preview handler runs every frame change)."""
+    """Take.open with a small cache (the preview handler runs every frame change); a take
+    imported with a --format or options is reopened with them (kept in the scene)."""
     key = os.path.abspath(bpy.path.abspath(path))
     take = _takes.get(key)
     if take is None:
-        take = _takes[key] = Take.open(key)
+        take = _takes[key] = Take.open(key, *_saved_options(key))
     return take
 
 
@@ -206,18 +221,30 @@ def _on_load(_filepath=None):
 
 # ---- import ---------------------------------------------------------------------------------
 
-def import_take(context, path, frame_start: int | None = None, match_scene: bool = True):
-    """Open the take at `path` and add its camera and preview; returns (take, camera, preview).
+def import_take(context, path, frame_start: int | None = None, match_scene: bool = True,
+                format: str | None = None, options: TakeOptions | None = None):
+    """Open the take at `path` (any format of io/formats, detected unless `format` is given)
+    and add its camera and preview; returns (take, camera, preview).
 
     Raises TakeError (one clear line) for a take that cannot be used."""
+    import dataclasses
+    import json
     path = os.path.abspath(bpy.path.abspath(str(path)))
     _takes.pop(path, None)
-    take = Take.open(path)
+    take = Take.open(path, format, options)
     _takes[path] = take
     scene = context.scene
+    saved = json.loads(scene.get(PROP_OPTIONS, "{}"))      # a JSON string: paths are too long for keys
+    if format or (options and options != TakeOptions()):
+        opts = dataclasses.asdict(options or TakeOptions())
+        opts["intrinsics"] = None if opts["intrinsics"] is None else str(opts["intrinsics"])
+        saved[path] = {"format": format, **opts}
+    else:
+        saved.pop(path, None)
+    scene[PROP_OPTIONS] = json.dumps(saved)
     intr = take.intrinsics
     start = scene.frame_start if frame_start is None else int(frame_start)
-    name = Path(path).name or "Take"
+    name = Path(path).stem if Path(path).is_file() else (Path(path).name or "Take")
     camera = make_camera(context, intr, f"{name} Camera")
     camera[PROP_TAKE] = path
     camera[PROP_START] = start
@@ -237,14 +264,25 @@ def import_take(context, path, frame_start: int | None = None, match_scene: bool
 
 
 class SMDHAND_OT_import_take(bpy.types.Operator, ImportHelper):
-    """Import a depth take folder (intrinsics.json + depth/): camera and point-cloud preview"""
+    """Import a depth take (a take folder, a camera's .bag / .mkv / .r3d, a Stray Scanner, TUM or image
+    folder, a .npy / .npz stack): camera and point-cloud preview"""
     bl_idname = "smd_handcap.import_take"
     bl_label = "Import Depth Take"
     bl_options = {'REGISTER', 'UNDO', 'PRESET'}
 
     filename_ext = ""
     use_filter_folder = True
-    filter_glob: StringProperty(default="*.json;*.png;*.tif;*.tiff;*.npy", options={'HIDDEN'})
+    filter_glob: StringProperty(default="*.json;*.png;*.tif;*.tiff;*.npy;*.npz;*.bag;*.mkv;*.r3d;*.exr;*.pgm;"
+                                        "*.txt;*.csv",
+                                options={'HIDDEN'})
+    take_format: EnumProperty(
+        name="Format", default='AUTO',
+        items=[('AUTO', "Detect", "Detect the format from the file or folder")]
+        + [(f.upper().replace("-", "_"), f, f"Read as {f}") for f in FORMATS])
+    intrinsics: StringProperty(
+        name="Intrinsics", default="",
+        description="For formats without them (TUM, image folders, stacks): FX,FY,CX,CY, a preset "
+                    "(tum-fr1, tum-fr2, tum-fr3, tum-ros, nyu) or an intrinsics .json; empty: the file's")
     directory: StringProperty(subtype='DIR_PATH', options={'HIDDEN', 'SKIP_SAVE'})
     frame_start: IntProperty(name="Start Frame", default=1,
                              description="Scene frame that shows the take's first frame")
@@ -258,6 +296,9 @@ class SMDHAND_OT_import_take(bpy.types.Operator, ImportHelper):
         f = bpy.path.abspath(self.filepath) if self.filepath else ""
         if self.directory and not os.path.isfile(f):
             return bpy.path.abspath(self.directory)
+        if os.path.isfile(f) and f.lower().endswith(FILE_SUFFIXES) and os.path.basename(
+                os.path.dirname(f)) != "depth":
+            return f                        # a single-file take: .bag, .mkv, .r3d, .npz ...
         if os.path.isfile(f):
             d = os.path.dirname(f)
             return os.path.dirname(d) if os.path.basename(d) == "depth" else d
@@ -266,7 +307,10 @@ class SMDHAND_OT_import_take(bpy.types.Operator, ImportHelper):
     def execute(self, context):
         path = self._take_dir().rstrip("/\\") or self.directory
         try:
-            take, camera, _preview = import_take(context, path, self.frame_start, self.match_scene)
+            fmt = None if self.take_format == 'AUTO' else self.take_format.lower().replace("_", "-")
+            options = TakeOptions(intrinsics=self.intrinsics.strip() or None)
+            take, camera, _preview = import_take(context, path, self.frame_start, self.match_scene,
+                                                 format=fmt, options=options)
         except TakeError as exc:
             self.report({'ERROR'}, str(exc))
             return {'CANCELLED'}

@@ -68,6 +68,8 @@ def add_pass_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .io.formats.commands import add_commands as add_format_commands
+    from .io.formats.commands import add_take_arguments
     from .synth import MOTIONS
     p = argparse.ArgumentParser(
         prog=PROG, description="Markerless hand motion capture from depth takes (SMD tracker).",
@@ -76,7 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     t = sub.add_parser("track", help="track a take, write a result .npz",
                        description="Track every frame of a depth take with the 26-DOF hand model.")
-    t.add_argument("take", metavar="TAKE", help="take folder (intrinsics.json + depth/)")
+    t.add_argument("take", metavar="TAKE", help="take: folder (intrinsics.json + depth/) or a camera's "
+                   "recording (.bag, .mkv, .r3d, Stray Scanner / TUM / image folder, .npy/.npz)")
     t.add_argument("--out", required=True, metavar="RESULT.npz", help="result file to write")
     t.add_argument("--init-keypoints", metavar="FILE.json",
                    help='start pose: {"frame": i, "keypoints": [[x, y, z] x 21]}, metres, '
@@ -101,6 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="hand side of the built-in model (default right; must match --model)")
     t.add_argument("--model", metavar="MODEL.npz", help="a saved HandModel instead of the built-in hand")
     t.add_argument("--quiet", action="store_true", help="no progress or summary output")
+    add_take_arguments(t)
 
     s = sub.add_parser("synth", help="render a synthetic take with ground truth",
                        description="Write a synthetic take (intrinsics.json, depth/*.png, gt.npz).")
@@ -122,6 +126,8 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Score a result against a synthetic take's ground truth.")
     c.add_argument("take", metavar="TAKE")
     c.add_argument("result", metavar="RESULT.npz")
+
+    add_format_commands(sub)              # info, convert (io/formats/commands.py)
 
     # parsed by the Blender side (operators/headless.py); listed here for --help only
     sub.add_parser("bake", add_help=False, help="bake a take onto a rig in Blender via the bpy "
@@ -236,10 +242,10 @@ def _check_out(path: Path) -> None:
 
 
 def cmd_track(args) -> int:
+    from .io.formats.commands import options_from_args
     from .io.results import ResultWriter
     from .io.take import Take
-
-    take = Take.open(args.take)
+    take = Take.open(args.take, *options_from_args(args))
     from .track.tracker import Tracker, TrackerSettings, run_tracker  # after the take: bad takes fail fast
     from .track.two_pass import backward_settings, per_pass_settings, run_both_ways
     model, model_name = _load_model(args)
@@ -366,7 +372,18 @@ def cmd_score(args) -> int:
     return 0
 
 
-COMMANDS = {"track": cmd_track, "synth": cmd_synth, "score": cmd_score}
+def cmd_info(args) -> int:
+    from .io.formats.commands import cmd_info as run
+    return run(args)
+
+
+def cmd_convert(args) -> int:
+    from .io.formats.commands import cmd_convert as run
+    return run(args)
+
+
+COMMANDS = {"track": cmd_track, "synth": cmd_synth, "score": cmd_score, "info": cmd_info,
+            "convert": cmd_convert}
 
 
 def main(argv: list[str] | None = None) -> int:
