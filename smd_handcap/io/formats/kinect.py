@@ -333,7 +333,8 @@ def _open(path, f, tracks, tags, attachments, blocks, scale, truncated, options)
     if not frames:
         raise TakeError(f"{path}: the depth track holds no frames" + (" (file truncated?)" if truncated else ""))
     times_s = [b[1] * scale * 1e-9 for b in frames]
-    fps = options.fps or (1e9 / depth["duration"] if depth.get("duration") else fps_from_times(times_s))
+    fps = options.fps or (float(f"{1e9 / depth['duration']:.6g}") if depth.get("duration")
+                          else fps_from_times(times_s))
     unit = options.depth_scale or 0.001
     if not w or not h:
         raise TakeError(f"{path}: the depth track has no pixel size")
