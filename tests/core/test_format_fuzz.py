@@ -1,0 +1,116 @@
+"""Property tests: random bytes, random corruptions of valid files and random arrays thrown at
+every reader. Opening and reading every frame may only raise the documented error types
+(TakeError for the take, FrameError for a frame), never anything else."""
+import zipfile
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+from smd_handcap.depth.camera import Intrinsics
+from smd_handcap.io.formats import TakeOptions
+from smd_handcap.io.formats.writers import kinect_calibration, write_bag, write_mkv
+from smd_handcap.io.take import FrameError, Take, TakeError
+from tests.core.format_writers import plane, write_r3d
+
+SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+OPTS = TakeOptions(intrinsics="20,20,7.5,5.5")
+K16 = Intrinsics(16, 12, 20.0, 20.0, 7.5, 5.5, 0.001, 30.0)
+
+
+def exercise(path, fmt=None, options=OPTS):
+    """Open and read every frame; only TakeError / FrameError may come out."""
+    try:
+        take = Take.open(path, fmt, options)
+    except TakeError as exc:
+        assert str(exc)
+        return
+    for fr in take.frames():
+        assert fr.ok or fr.error
+    for i in range(min(len(take), 3)):
+        try:
+            take.read(i)
+        except FrameError:
+            pass
+
+
+@pytest.fixture(scope="module")
+def valid(tmp_path_factory):
+    d = tmp_path_factory.mktemp("valid")
+    frames = [plane(12, 16, k) for k in range(3)]
+    return {
+        "bag": write_bag(d / "v.bag", K16, frames).read_bytes(),
+        "bag-lz4": write_bag(d / "z.bag", K16, frames, compression="lz4").read_bytes(),
+        "mkv": write_mkv(d / "v.mkv", [plane(288, 320)], mode="NFOV_2X2BINNED",
+                         calibration=kinect_calibration(250, 250, 160, 140, "NFOV_2X2BINNED")).read_bytes(),
+        "r3d": write_r3d(d / "v.r3d", frames, rgb=(16, 12), K=(20, 20, 7.5, 5.5)).read_bytes(),
+    }
+
+
+SUFFIX = {"bag": ".bag", "bag-lz4": ".bag", "mkv": ".mkv", "r3d": ".r3d"}
+
+
+@SETTINGS
+@given(data=st.binary(max_size=2000), suffix=st.sampled_from([".bag", ".mkv", ".r3d", ".npy", ".npz", ".png"]))
+def test_random_bytes(tmp_path, data, suffix):
+    p = tmp_path / f"x{suffix}"
+    p.write_bytes(data)
+    exercise(p)
+    for fmt in ("realsense", "kinect", "record3d", "stack"):
+        exercise(p, fmt)
+
+
+@SETTINGS
+@given(kind=st.sampled_from(sorted(SUFFIX)), cut=st.floats(0, 1),
+       flips=st.lists(st.tuples(st.floats(0, 1), st.integers(0, 255)), max_size=8))
+def test_corrupted_valid_files(tmp_path, valid, kind, cut, flips):
+    data = bytearray(valid[kind])
+    for where, byte in flips:
+        data[int(where * (len(data) - 1))] = byte
+    data = data[:max(1, int(cut * len(data)))] if cut < 0.98 else data
+    p = tmp_path / f"c{SUFFIX[kind]}"
+    p.write_bytes(bytes(data))
+    exercise(p, options=TakeOptions())
+
+
+@SETTINGS
+@given(arr=hnp.arrays(dtype=st.sampled_from([np.uint8, np.uint16, np.int32, np.float16, np.float32,
+                                             np.float64, np.bool_, np.complex64]),
+                      shape=hnp.array_shapes(min_dims=1, max_dims=4, max_side=6)),
+       npz=st.booleans())
+def test_random_arrays_as_stacks(tmp_path, arr, npz):
+    p = tmp_path / ("a.npz" if npz else "a.npy")
+    if npz:
+        np.savez(p, depth=arr)
+    else:
+        np.save(p, arr)
+    exercise(p)
+
+
+@SETTINGS
+@given(arr=hnp.arrays(dtype=st.sampled_from([np.uint8, np.uint16, np.float32]),
+                      shape=st.sampled_from([(12, 16), (12, 16, 3), (4, 4)]),
+                      elements=None))
+def test_random_images_in_a_sequence(tmp_path, arr):
+    import cv2
+    d = tmp_path / "seq"
+    d.mkdir(exist_ok=True)
+    for f in d.iterdir():
+        f.unlink()
+    np.save(d / "000000.npy", plane(12, 16))
+    if arr.dtype == np.float32:
+        np.save(d / "000001.npy", arr)
+    else:
+        np.save(d / "000001.npy", arr)
+        cv2.imwrite(str(tmp_path / "img.png"), arr)
+    exercise(d)
+
+
+def test_npz_with_a_zip_bomb_like_member_name(tmp_path):
+    p = tmp_path / "x.npz"
+    with zipfile.ZipFile(p, "w") as z:
+        z.writestr("depth.npy", b"\x93NUMPY\x01\x00" + b"\xff\xff" + b"{")
+    with pytest.raises(TakeError):
+        Take.open(p, options=OPTS)
