@@ -35,7 +35,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 MANIFEST = ROOT / "blender_manifest.toml"
-BUNDLED = ("scipy", "opencv-python-headless")     # numpy: shipped by Blender
+# numpy: shipped by Blender. The camera formats' (smd_handcap/io/formats): rosbags + lz4 +
+# typing_extensions (.bag), lzfse (Record3D), openexr (EXR depth); rosbags' other requirements
+# (apsw, ruamel.yaml, backports.zstd) serve rosbag2 / its type store, which are never imported.
+BUNDLED = ("scipy", "opencv-python-headless", "rosbags", "lz4", "typing_extensions", "lzfse", "openexr")
 PYTHON = ("3.11", "cp", "cp311")                   # Blender 5.0's Python
 # Blender platform -> pip --platform tags (for macOS pip also accepts every older version).
 PIP_PLATFORM = {
@@ -90,6 +93,8 @@ def wheel_platform_of(filename: str) -> str:
 
 def matches_platform(filename: str, platform: str) -> bool:
     tag = wheel_platform_of(filename)
+    if tag == "any":                       # a pure-Python wheel serves every platform
+        return True
     if platform.startswith("linux"):
         return "linux" in tag and tag.endswith(WHEEL_TAG[platform])
     if platform.startswith("windows"):

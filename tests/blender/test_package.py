@@ -17,6 +17,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 SITE = Path(__import__("numpy").__file__).resolve().parents[1]   # the venv's site-packages
+BUNDLED = ("scipy", "cv2", "opencv", "rosbags", "lz4", "typing_extensions", "lzfse", "openexr", "OpenEXR")
+NOT_BUNDLED = ("apsw", "ruamel", "backports")     # rosbags' requirements for rosbag2 only: must not be needed
+SAMPLES = ROOT / "tests" / "assets" / "formats"
 
 INSTALL_SCRIPT = r'''
 import sys, bpy
@@ -30,6 +33,15 @@ for idname in ("import_take", "solve", "bake", "export"):
 import scipy, scipy.ndimage, cv2
 print("SCIPY", scipy.__file__)
 print("CV2", cv2.__file__)
+# the camera formats' wheels: import as the readers do, and read a .bag and an .mkv from the assets
+import rosbags.rosbag1, lz4.frame, lzfse, OpenEXR
+print("ROSBAGS", rosbags.__file__)
+print("LZFSE", lzfse.__file__)
+print("OPENEXR", OpenEXR.__file__)
+ext = __import__("bl_ext.user_default.smd_handcap.smd_handcap.io.take", fromlist=["Take"])
+for sample in sys.argv[-3:-1]:
+    t = ext.Take.open(sample)
+    assert t.read(0).max() > 3.0, sample
 '''
 
 
@@ -66,7 +78,8 @@ def test_manifest_lists_no_numpy_and_a_wheel_per_platform():
     for plat in manifest["platforms"]:
         names = [w for w in wheels if build_extension.matches_platform(w, plat)]
         assert sorted(n.split("/")[-1].split("-")[0] for n in names) == \
-            ["opencv_python_headless", "scipy"], (plat, names)
+            ["lz4", "lzfse", "opencv_python_headless", "openexr", "rosbags", "scipy", "typing_extensions"], \
+            (plat, names)
 
 
 def test_zip_holds_the_addon_and_wheels_but_no_tests(built_zip):
@@ -76,7 +89,7 @@ def test_zip_holds_the_addon_and_wheels_but_no_tests(built_zip):
     for banned in ("tests/", "bench/", "tools/", ".git", ".venv/", "build/"):
         assert not any(n.startswith(banned) for n in names), banned
     wheels = [n for n in names if n.startswith("wheels/")]
-    assert len(wheels) == 2 and not any("numpy" in w for w in wheels), wheels
+    assert len(wheels) == len(BUNDLED) and not any("numpy" in w for w in wheels), wheels
 
 
 def test_blender_validates_the_zip(built_zip):
@@ -94,14 +107,17 @@ def test_zip_installs_and_enables_in_a_fresh_blender(built_zip, tmp_path):
     shim = tmp_path / "site"
     shim.mkdir()
     for entry in SITE.iterdir():
-        if not entry.name.startswith(("scipy", "cv2", "opencv")):
+        if not entry.name.startswith(BUNDLED + NOT_BUNDLED):
             (shim / entry.name).symlink_to(entry)
     (tmp_path / "install.py").write_text(INSTALL_SCRIPT)
     res = tmp_path / "resources"
     env = dict(os.environ, BLENDER_USER_RESOURCES=str(res), PYTHONPATH=str(shim))
-    proc = subprocess.run([sys.executable, "-S", str(tmp_path / "install.py"), str(built_zip)],
+    samples = [str(SAMPLES / "realsense-bag" / "single_depth_color_640x480.bag"),
+               str(SAMPLES / "azure-kinect-mkv" / "recording.mkv")]
+    proc = subprocess.run([sys.executable, "-S", str(tmp_path / "install.py"), *samples, str(built_zip)],
                           capture_output=True, text=True, env=env, timeout=300)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    lines = dict(ln.split(" ", 1) for ln in proc.stdout.splitlines() if ln.startswith(("SCIPY", "CV2")))
-    for key in ("SCIPY", "CV2"):
+    keys = ("SCIPY", "CV2", "ROSBAGS", "LZFSE", "OPENEXR")
+    lines = dict(ln.split(" ", 1) for ln in proc.stdout.splitlines() if ln.startswith(keys))
+    for key in keys:
         assert Path(lines[key]).resolve().is_relative_to(res.resolve()), lines[key]

@@ -11,7 +11,7 @@ import pytest
 
 from smd_handcap.cli import main
 from smd_handcap.depth.camera import Intrinsics
-from smd_handcap.io.formats import TakeOptions, detect, describe
+from smd_handcap.io.formats import TakeOptions, describe, detect
 from smd_handcap.io.formats.writers import kinect_calibration, write_bag, write_mkv
 from smd_handcap.io.take import FrameError, Take, TakeError, write_take
 from tests.core.format_writers import plane, write_r3d, write_r3d_export, write_stray, write_tum

@@ -220,11 +220,37 @@ def write_mkv(path, depth_frames_m: Iterable, *, mode: str = "NFOV_UNBINNED", fp
               calibration: dict | None = None, tags: bool = True, depth_track_name: str = "DEPTH",
               frames_per_cluster: int = 30) -> Path:
     """An Azure-Kinect-style .mkv of depth frames (metres) in `mode`'s size."""
-    from .kinect import (ATTACHED_FILE, ATTACHMENTS, BLOCK_GROUP, CLUSTER, CODEC_ID, CODEC_PRIVATE,
-                         DEFAULT_DURATION, EBML, FILE_DATA, FILE_NAME, INFO, PIXEL_H, PIXEL_W,
-                         SEGMENT, SIMPLE_TAG, TAG, TAG_NAME, TAG_STRING, TAG_TRACK_UID, TAGS, TARGETS,
-                         TIMECODE, TIMECODE_SCALE, TRACK_ENTRY, TRACK_NAME, TRACK_NUMBER, TRACK_UID,
-                         TRACKS, VIDEO)
+    from .kinect import (
+        ATTACHED_FILE,
+        ATTACHMENTS,
+        BLOCK_GROUP,
+        CLUSTER,
+        CODEC_ID,
+        CODEC_PRIVATE,
+        DEFAULT_DURATION,
+        EBML,
+        FILE_DATA,
+        FILE_NAME,
+        INFO,
+        PIXEL_H,
+        PIXEL_W,
+        SEGMENT,
+        SIMPLE_TAG,
+        TAG,
+        TAG_NAME,
+        TAG_STRING,
+        TAG_TRACK_UID,
+        TAGS,
+        TARGETS,
+        TIMECODE,
+        TIMECODE_SCALE,
+        TRACK_ENTRY,
+        TRACK_NAME,
+        TRACK_NUMBER,
+        TRACK_UID,
+        TRACKS,
+        VIDEO,
+    )
     w, h = MODES[mode][:2]
     path = Path(path)
     uid = 455224094056465970
