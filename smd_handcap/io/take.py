@@ -137,13 +137,17 @@ class Take:
         return read_frame(self.frame_paths[i], self.intrinsics)
 
     def frames(self, start: int = 0, stop: int | None = None) -> Iterator[Frame]:
-        """Stream frames [start, stop) one at a time; a bad frame yields depth None, error set."""
-        for i in range(start, len(self) if stop is None else min(stop, len(self))):
-            path = self.frame_paths[i]
-            try:
-                yield Frame(i, path, read_frame(path, self.intrinsics), None)
-            except FrameError as exc:
-                yield Frame(i, path, None, exc.reason)
+        """Stream frames [start, stop) in order; a bad frame yields depth None, error set.
+        A few frames are decoded ahead by two threads (formats/base.py: read_ahead)."""
+        from .formats.base import read_ahead
+        yield from read_ahead(self._frame, range(start, len(self) if stop is None else min(stop, len(self))))
+
+    def _frame(self, i: int) -> Frame:
+        path = self.frame_paths[i]
+        try:
+            return Frame(i, path, read_frame(path, self.intrinsics), None)
+        except FrameError as exc:
+            return Frame(i, path, None, exc.reason)
 
     def __iter__(self) -> Iterator[Frame]:
         return self.frames()

@@ -18,6 +18,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 SITE = Path(__import__("numpy").__file__).resolve().parents[1]   # the venv's site-packages
 BUNDLED = ("scipy", "cv2", "opencv", "rosbags", "lz4", "typing_extensions", "lzfse", "openexr", "OpenEXR")
+WHEELS = ["lz4", "lzfse", "opencv_python_headless", "openexr", "rosbags", "scipy", "typing_extensions"]
 NOT_BUNDLED = ("apsw", "ruamel", "backports")     # rosbags' requirements for rosbag2 only: must not be needed
 SAMPLES = ROOT / "tests" / "assets" / "formats"
 
@@ -35,7 +36,7 @@ print("SCIPY", scipy.__file__)
 print("CV2", cv2.__file__)
 # the camera formats' wheels: import as the readers do, and read a .bag and an .mkv from the assets
 import rosbags.rosbag1, lz4.frame, lzfse, OpenEXR
-print("ROSBAGS", rosbags.__file__)
+print("ROSBAGS", rosbags.rosbag1.__file__)   # rosbags is a namespace package
 print("LZFSE", lzfse.__file__)
 print("OPENEXR", OpenEXR.__file__)
 ext = __import__("bl_ext.user_default.smd_handcap.smd_handcap.io.take", fromlist=["Take"])
@@ -77,9 +78,7 @@ def test_manifest_lists_no_numpy_and_a_wheel_per_platform():
         sys.path.remove(str(ROOT / "tools"))
     for plat in manifest["platforms"]:
         names = [w for w in wheels if build_extension.matches_platform(w, plat)]
-        assert sorted(n.split("/")[-1].split("-")[0] for n in names) == \
-            ["lz4", "lzfse", "opencv_python_headless", "openexr", "rosbags", "scipy", "typing_extensions"], \
-            (plat, names)
+        assert sorted(n.split("/")[-1].split("-")[0] for n in names) == WHEELS, (plat, names)
 
 
 def test_zip_holds_the_addon_and_wheels_but_no_tests(built_zip):
@@ -89,7 +88,7 @@ def test_zip_holds_the_addon_and_wheels_but_no_tests(built_zip):
     for banned in ("tests/", "bench/", "tools/", ".git", ".venv/", "build/"):
         assert not any(n.startswith(banned) for n in names), banned
     wheels = [n for n in names if n.startswith("wheels/")]
-    assert len(wheels) == len(BUNDLED) and not any("numpy" in w for w in wheels), wheels
+    assert sorted(w.split("/")[-1].split("-")[0] for w in wheels) == WHEELS, wheels
 
 
 def test_blender_validates_the_zip(built_zip):
@@ -120,4 +119,4 @@ def test_zip_installs_and_enables_in_a_fresh_blender(built_zip, tmp_path):
     keys = ("SCIPY", "CV2", "ROSBAGS", "LZFSE", "OPENEXR")
     lines = dict(ln.split(" ", 1) for ln in proc.stdout.splitlines() if ln.startswith(keys))
     for key in keys:
-        assert Path(lines[key]).resolve().is_relative_to(res.resolve()), lines[key]
+        assert Path(lines[key]).resolve().is_relative_to(res.resolve()), (key, lines[key], proc.stdout[-2000:])

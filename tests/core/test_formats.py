@@ -212,7 +212,7 @@ def test_image_sequences_pgm_exr_npy(tmp_path):
 def test_sequence_without_intrinsics_names_the_flag(tmp_path):
     (tmp_path / "seq").mkdir()
     cv2.imwrite(str(tmp_path / "seq" / "0.png"), np.full((4, 6), 500, np.uint16))
-    with pytest.raises(TakeError, match="no intrinsics.*--intrinsics"):
+    with pytest.raises(TakeError, match="intrinsics.json: not found, so no intrinsics.*--intrinsics"):
         Take.open(tmp_path / "seq")
 
 

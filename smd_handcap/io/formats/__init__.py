@@ -42,7 +42,7 @@ def detect(path) -> str:
     if not p.exists():
         raise TakeError(f"{p}: take not found")
     if p.is_dir():
-        if (p / INTRINSICS_FILE).is_file() and (p / DEPTH_DIR).is_dir():
+        if (p / INTRINSICS_FILE).is_file() and not (p / "depth.txt").is_file():
             return "take"
         if (p / DEPTH_DIR).is_dir() and ((p / "camera_matrix.csv").is_file() or (p / "odometry.csv").is_file()):
             return "stray"

@@ -221,18 +221,7 @@ class StreamTake(Take):
         return Frame(i, self.frame_paths[i], depth if error is None else None, error)
 
     def _pooled(self, start, stop):
-        pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="smd_take")
-        pending: deque = deque()
-        nxt = start
-        try:
-            while nxt < stop or pending:
-                while nxt < stop and len(pending) < READ_AHEAD:
-                    pending.append((nxt, pool.submit(self._one, nxt)))
-                    nxt += 1
-                i, fut = pending.popleft()
-                yield self._frame(i, *fut.result())
-        finally:
-            pool.shutdown(wait=False, cancel_futures=True)
+        yield from read_ahead(lambda i: self._frame(i, *self._one(i)), range(start, stop))
 
     def _sequential(self, start, stop):
         q: queue.Queue = queue.Queue(maxsize=READ_AHEAD)
@@ -284,6 +273,31 @@ class StreamTake(Take):
         finally:
             stopped.set()
             t.join(timeout=5)
+
+
+def read_ahead(make, indices, workers: int = 2, ahead: int = READ_AHEAD):
+    """make(i) for each index, in order, computed up to `ahead` items early by `workers` threads
+    (decoders release the GIL); one index, or a generator closed early, costs no waiting."""
+    indices = list(indices)
+    if len(indices) <= 1:
+        yield from (make(i) for i in indices)
+        return
+    pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="smd_take")
+    pending: deque = deque()
+    it = iter(indices)
+    try:
+        for i in it:
+            pending.append(pool.submit(make, i))
+            if len(pending) >= ahead:
+                break
+        while pending:
+            fut = pending.popleft()
+            nxt = next(it, None)
+            if nxt is not None:
+                pending.append(pool.submit(make, nxt))
+            yield fut.result()
+    finally:
+        pool.shutdown(wait=False, cancel_futures=True)
 
 
 def frame_refs(root: Path, n: int) -> list[Path]:

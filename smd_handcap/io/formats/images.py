@@ -172,8 +172,8 @@ def open_sequence(path, options: TakeOptions, nyu: bool = False) -> ImageSequenc
     if spec is None and nyu:
         spec = "nyu"
     if spec is None:
-        raise TakeError(f"{root}: no intrinsics (no {INTRINSICS_FILE}): give --intrinsics FX,FY,CX,CY, "
-                        "an intrinsics .json or a preset (tum-fr1, tum-fr2, tum-fr3, tum-ros, nyu)")
+        raise TakeError(f"{root / INTRINSICS_FILE}: not found, so no intrinsics: give --intrinsics "
+                        "FX,FY,CX,CY, an intrinsics .json or a preset (tum-fr1, tum-fr2, tum-fr3, tum-ros, nyu)")
     intr = parse_intrinsics(spec, w, h, str(root), depth_scale=scale, fps=options.fps or 30.0)
     if options.depth_scale:
         intr = make_intrinsics(root, w, h, intr.fx, intr.fy, intr.cx, intr.cy, options.depth_scale, intr.fps)
