@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import shutil
 import subprocess
@@ -42,7 +43,12 @@ def write(kind, root: Path, n, w, h) -> Path:
     from smd_handcap.io.take import write_take
     intr = Intrinsics.default(w, h)
     if kind == "folder":
-        return write_take(root / "take", intr, frames(n, w, h))
+        # the frames cycle through 8 images: 8 PNGs encoded, the rest hard links to them (each
+        # file is still opened and decoded when read)
+        take = write_take(root / "take", intr, frames(min(n, 8), w, h))
+        for i in range(8, n):
+            os.link(take / "depth" / f"{i % 8:06d}.png", take / "depth" / f"{i:06d}.png")
+        return take
     if kind in ("bag", "bag-lz4"):
         return write_bag(root / f"{kind}.bag", intr, frames(n, w, h),
                          compression="lz4" if kind == "bag-lz4" else "none")
