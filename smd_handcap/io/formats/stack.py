@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import struct
 import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -59,9 +60,12 @@ class Stack(StreamTake):
             finally:
                 os.close(fd)
         else:
-            with self._opener() as f:
-                f.seek(self._start + i * self._frame_bytes)
-                buf = f.read(self._frame_bytes)
+            try:
+                with self._opener() as f:
+                    f.seek(self._start + i * self._frame_bytes)
+                    buf = f.read(self._frame_bytes)
+            except (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError) as exc:
+                raise FrameError(where, f"compressed member unreadable ({exc})") from None
         if len(buf) != self._frame_bytes:
             raise FrameError(where, "truncated: the file ends inside this frame")
         return np.frombuffer(buf, self._dtype).reshape(h, w)
@@ -74,10 +78,22 @@ class Stack(StreamTake):
         """Compressed member: one stream read forward (seeking in it starts over each time)."""
         h, w = self.intrinsics.shape
         scale = self.intrinsics.depth_scale if self._dtype.kind in "ui" else 1.0
-        with self._opener() as f:
+        try:
+            f = self._opener()
             f.seek(self._start + start * self._frame_bytes)
+        except (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError) as exc:
+            raise TakeError(f"{self._source}: compressed member unreadable ({exc})") from None
+        with f:
             for i in range(start, stop):
-                buf = f.read(self._frame_bytes)
+                try:
+                    buf = f.read(self._frame_bytes)
+                except (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError) as exc:
+                    buf = b""
+                    yield i, None, f"compressed member unreadable ({exc})"
+                    i += 1
+                    for j in range(i, stop):
+                        yield j, None, "after an unreadable part of the compressed member"
+                    return
                 if len(buf) != self._frame_bytes:
                     for j in range(i, stop):
                         yield j, None, "truncated: the file ends inside this frame"

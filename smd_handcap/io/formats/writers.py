@@ -220,76 +220,47 @@ def write_mkv(path, depth_frames_m: Iterable, *, mode: str = "NFOV_UNBINNED", fp
               calibration: dict | None = None, tags: bool = True, depth_track_name: str = "DEPTH",
               frames_per_cluster: int = 30) -> Path:
     """An Azure-Kinect-style .mkv of depth frames (metres) in `mode`'s size."""
-    from .kinect import (
-        ATTACHED_FILE,
-        ATTACHMENTS,
-        BLOCK_GROUP,
-        CLUSTER,
-        CODEC_ID,
-        CODEC_PRIVATE,
-        DEFAULT_DURATION,
-        EBML,
-        FILE_DATA,
-        FILE_NAME,
-        INFO,
-        PIXEL_H,
-        PIXEL_W,
-        SEGMENT,
-        SIMPLE_TAG,
-        TAG,
-        TAG_NAME,
-        TAG_STRING,
-        TAG_TRACK_UID,
-        TAGS,
-        TARGETS,
-        TIMECODE,
-        TIMECODE_SCALE,
-        TRACK_ENTRY,
-        TRACK_NAME,
-        TRACK_NUMBER,
-        TRACK_UID,
-        TRACKS,
-        VIDEO,
-    )
+    from . import kinect as mk
     w, h = MODES[mode][:2]
     path = Path(path)
     uid = 455224094056465970
     bih = struct.pack("<IiiHH4sIiiII", 40, w, h, 1, 16, b"b16g", w * h * 2, 0, 0, 0, 0)
-    track = el(TRACK_ENTRY, [el(TRACK_NUMBER, 1), el(TRACK_UID, uid), el(0x83, 1), el(TRACK_NAME, depth_track_name),
-                             el(CODEC_ID, "V_MS/VFW/FOURCC"), el(CODEC_PRIVATE, bih),
-                             el(DEFAULT_DURATION, int(round(1e9 / fps))),
-                             el(VIDEO, [el(PIXEL_W, w), el(PIXEL_H, h)])])
-    head = [el(INFO, [el(TIMECODE_SCALE, 1_000_000), el(0x4D80, "smd_handcap"), el(0x5741, "smd_handcap")]),
-            el(TRACKS, [track])]
+    track = el(mk.TRACK_ENTRY, [el(mk.TRACK_NUMBER, 1), el(mk.TRACK_UID, uid), el(0x83, 1),
+                                el(mk.TRACK_NAME, depth_track_name),
+                             el(mk.CODEC_ID, "V_MS/VFW/FOURCC"), el(mk.CODEC_PRIVATE, bih),
+                             el(mk.DEFAULT_DURATION, int(round(1e9 / fps))),
+                             el(mk.VIDEO, [el(mk.PIXEL_W, w), el(mk.PIXEL_H, h)])])
+    head = [el(mk.INFO, [el(mk.TIMECODE_SCALE, 1_000_000), el(0x4D80, "smd_handcap"), el(0x5741, "smd_handcap")]),
+            el(mk.TRACKS, [track])]
     if calibration is not None:
-        head.append(el(ATTACHMENTS, [el(ATTACHED_FILE, [el(FILE_NAME, "calibration.json"),
+        head.append(el(mk.ATTACHMENTS, [el(mk.ATTACHED_FILE, [el(mk.FILE_NAME, "calibration.json"),
                                                         el(0x4660, "application/octet-stream"),
-                                                        el(FILE_DATA, json.dumps(calibration)),
+                                                        el(mk.FILE_DATA, json.dumps(calibration)),
                                                         el(0x46AE, 1)])]))
     if tags:
-        head.append(el(TAGS, [el(TAG, [el(TARGETS, [el(TAG_TRACK_UID, uid)]),
-                                       el(SIMPLE_TAG, [el(TAG_NAME, "K4A_DEPTH_TRACK"), el(TAG_STRING, str(uid))]),
-                                       el(SIMPLE_TAG, [el(TAG_NAME, "K4A_DEPTH_MODE"), el(TAG_STRING, mode)])])]))
+        simple = [el(mk.SIMPLE_TAG, [el(mk.TAG_NAME, name), el(mk.TAG_STRING, value)])
+                  for name, value in (("K4A_DEPTH_TRACK", str(uid)), ("K4A_DEPTH_MODE", mode))]
+        head.append(el(mk.TAGS, [el(mk.TAG, [el(mk.TARGETS, [el(mk.TAG_TRACK_UID, uid)])] + simple)]))
     with open(path, "wb") as f:
-        f.write(el(EBML, [el(0x4286, 1), el(0x42F7, 1), el(0x42F2, 4), el(0x42F3, 8),
+        f.write(el(mk.EBML, [el(0x4286, 1), el(0x42F7, 1), el(0x42F2, 4), el(0x42F3, 8),
                           el(0x4282, "matroska"), el(0x4287, 4), el(0x4285, 2)]))
-        f.write(_id(SEGMENT) + b"\x01\xff\xff\xff\xff\xff\xff\xff")        # unknown size: streamed
+        f.write(_id(mk.SEGMENT) + b"\x01\xff\xff\xff\xff\xff\xff\xff")        # unknown size: streamed
         f.write(b"".join(head))
         blocks, t0 = [], 0
         step_ms = 1e3 / fps                     # TimecodeScale 1 ms (block times are int16 from the cluster's)
 
         def flush():
             if blocks:
-                f.write(el(CLUSTER, [el(TIMECODE, t0)] + blocks))
+                f.write(el(mk.CLUSTER, [el(mk.TIMECODE, t0)] + blocks))
                 blocks.clear()
-        for k, depth in enumerate(depth_frames_m):
-            t = int(round(k * step_ms))
+        for n, depth in enumerate(depth_frames_m):
+            t = int(round(n * step_ms))
             if not blocks:
                 t0 = t
             mm = np.clip(np.rint(np.nan_to_num(np.asarray(depth, np.float64)) * 1000.0), 0, 65535)
             data = mm.astype(">u2").tobytes()
             block = b"\x81" + struct.pack(">hB", t - t0, 0) + data       # track 1, no lacing
-            blocks.append(el(BLOCK_GROUP, [el(0xA1, block)]))
+            blocks.append(el(mk.BLOCK_GROUP, [el(0xA1, block)]))
             if len(blocks) >= frames_per_cluster:
                 flush()
         flush()
