@@ -114,3 +114,49 @@ def test_npz_with_a_zip_bomb_like_member_name(tmp_path):
         z.writestr("depth.npy", b"\x93NUMPY\x01\x00" + b"\xff\xff" + b"{")
     with pytest.raises(TakeError):
         Take.open(p, options=OPTS)
+
+
+@SETTINGS
+@given(text=st.text(max_size=300), target=st.sampled_from(["depth.txt", "odometry.csv", "camera_matrix.csv",
+                                                           "metadata.json"]))
+def test_random_text_in_folder_formats(tmp_path, text, target):
+    """TUM's list, Stray's CSVs, the Record3D export's metadata: random text in each."""
+    from tests.core.format_writers import write_r3d_export, write_stray, write_tum
+    frames = [plane(12, 16, k) for k in range(2)]
+    root = tmp_path / "f"
+    if root.exists():
+        import shutil
+        shutil.rmtree(root)
+    if target == "depth.txt":
+        write_tum(root, frames)
+    elif target == "metadata.json":
+        write_r3d_export(root, frames, rgb=(16, 12), K=(20, 20, 7.5, 5.5))
+    else:
+        write_stray(root, frames, rgb=(16, 12), K=(20, 20, 7.5, 5.5))
+    (root / target).write_text(text, encoding="utf-8")
+    exercise(root, options=TakeOptions(intrinsics="tum-ros") if target == "depth.txt" else TakeOptions())
+
+
+@SETTINGS
+@given(data=st.binary(max_size=600), suffix=st.sampled_from([".exr", ".png", ".pgm", ".tif", ".npy"]))
+def test_random_bytes_as_a_frame(tmp_path, data, suffix):
+    """A frame file of random bytes in a sequence, first (the take fails) or second (that frame is lost)."""
+    import cv2
+    d = tmp_path / "seq"
+    if d.exists():
+        import shutil
+        shutil.rmtree(d)
+    d.mkdir()
+    good = np.rint(plane(12, 16) * 1000).astype(np.uint16)
+    if suffix == ".npy":
+        np.save(d / "000000.npy", good)
+    elif suffix == ".exr":
+        import OpenEXR
+        OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage},
+                     {"Z": plane(12, 16)}).write(str(d / "000000.exr"))
+    else:
+        cv2.imwrite(str(d / f"000000{suffix}"), good)
+    (d / f"000001{suffix}").write_bytes(data)
+    exercise(d)
+    (d / f"000000{suffix}").write_bytes(data)
+    exercise(d)
