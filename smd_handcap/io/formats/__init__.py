@@ -55,7 +55,8 @@ def detect(path) -> str:
         except OSError as exc:
             raise TakeError(f"{p}: cannot list ({exc.strerror or exc})") from None
         if empty:
-            raise TakeError(f"{p}: empty folder (no depth frames)")
+            raise TakeError(f"{p}: empty folder: no depth frames, no {INTRINSICS_FILE} (a take folder holds "
+                            f"{INTRINSICS_FILE} + {DEPTH_DIR}/, or open a camera's recording)")
         return "sequence"
     try:
         with open(p, "rb") as f:
