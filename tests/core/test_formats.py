@@ -427,3 +427,14 @@ def test_describe_counts_lost_frames(tmp_path):
         cv2.imwrite(str(d / f"{i}.png"), np.full((48, 64), 600, np.uint16))
     info = describe(Take.open(d, options=TakeOptions(intrinsics="52,53,31.7,23.2")))
     assert info["frames"] == 3 and info["frames_lost"] == 1 and info["depth_min_m"] == pytest.approx(0.6)
+
+
+def test_colour_frames_of_the_samples_and_r3d(tmp_path):
+    bag, mkv = Take.open(BAG), Take.open(MKV)
+    c = bag.read_colour(1)
+    assert c.shape == (480, 640, 3) and c.dtype == np.uint8 and 50 < c.mean() < 200
+    c = mkv.read_colour(0)                       # the Kinect's MJPG colour track, 720p
+    assert c.shape == (720, 1280, 3) and 50 < c.mean() < 200
+    r3d = Take.open(write_r3d(tmp_path / "a.r3d", FRAMES))
+    assert r3d.read_colour(2).shape == (8, 8, 3)
+    assert Take.open(write_bag(tmp_path / "d.bag", K64, FRAMES[:1])).read_colour(0) is None

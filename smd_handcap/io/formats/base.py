@@ -177,6 +177,27 @@ class StreamTake(Take):
             except FrameError as exc:
                 yield i, None, exc.reason
 
+    def read_colour(self, i: int) -> np.ndarray | None:
+        """The colour frame nearest in time to depth frame i: (H, W, 3) uint8 BGR at the colour
+        camera's own size (not registered to depth), or None where the take has no colour.
+        Raises FrameError for an unreadable one. Not used by the tracker yet."""
+        if not self.colour:
+            return None
+        try:
+            img = self._colour(self.colour[i])
+        except FrameError:
+            raise
+        except Exception as exc:             # a decoder's own error: one frame, one message
+            raise FrameError(self.frame_paths[i], f"colour frame unreadable ({exc})") from None
+        if img is None:
+            raise FrameError(self.frame_paths[i], "colour frame unreadable")
+        return img
+
+    def _colour(self, ref):
+        """A colour reference (str path by default) -> BGR image or None."""
+        import cv2
+        return cv2.imread(str(ref), cv2.IMREAD_COLOR)
+
     # ----- the Take interface ---------------------------------------------------------------
     def _check(self, i: int, depth) -> np.ndarray:
         where = self.frame_paths[i]

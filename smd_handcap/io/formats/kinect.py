@@ -285,6 +285,16 @@ class MkvTake(StreamTake):
         mm = np.frombuffer(buf, ">u2").reshape(h, w)
         return mm.astype(np.float32) * np.float32(self.intrinsics.depth_scale)
 
+    def _colour(self, ref):
+        import cv2
+        fourcc, w, h, pos, size = ref
+        buf = np.frombuffer(os.pread(self._fd, size, pos), np.uint8)
+        if fourcc == b"MJPG":
+            return cv2.imdecode(buf, cv2.IMREAD_COLOR)
+        if fourcc == b"BGRA" and w and h and buf.size == w * h * 4:
+            return np.ascontiguousarray(buf.reshape(h, w, 4)[..., :3])
+        raise FrameError(self.root, f"colour track in {fourcc!r} (MJPG and BGRA are read)")
+
     def __del__(self):
         if getattr(self, "_fd", None) is not None:
             try:
@@ -365,5 +375,8 @@ def _open(path, f, tracks, tags, attachments, blocks, scale, truncated, options)
         cblocks = [b for b in blocks if b[0] == colour["number"]]
         if cblocks:
             ct = np.array([b[1] for b in cblocks])
-            take.colour = [(colour.get("codec"), int(np.argmin(np.abs(ct - b[1])))) for b in frames]
+            private = colour.get("private", b"")
+            fourcc = private[16:20] if colour.get("codec") == "V_MS/VFW/FOURCC" and len(private) >= 20 else b""
+            take.colour = [(fourcc, colour.get("width"), colour.get("height"),
+                            *cblocks[int(np.argmin(np.abs(ct - b[1])))][2:4]) for b in frames]
     return take

@@ -118,6 +118,21 @@ class BagTake(StreamTake):
         self._lock = threading.Lock()
         self._shared = None
 
+    def _colour(self, ref):
+        topic, t = ref
+        with self._lock:
+            if self._shared is None:
+                self._shared = _reader(self.root)
+            conns = [c for c in self._shared.connections if c.topic == topic]
+            msgs = list(self._shared.messages(connections=conns, start=t, stop=t + 1))
+        h, w, enc, _, step, px = parse_image(msgs[0][2])
+        ch = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4}.get(enc)
+        if ch is None:
+            raise FrameError(self.frame_paths[0], f"colour encoding {enc!r} (expected rgb8, bgr8, rgba8, bgra8)")
+        img = np.frombuffer(px, np.uint8, step * h).reshape(h, step)[:, :w * ch].reshape(h, w, ch)
+        img = img[..., :3]
+        return np.ascontiguousarray(img[..., ::-1] if enc.startswith("rgb") else img)
+
     def _convert(self, data, where):
         arr, is_float = image_depth(data, where)
         return to_metres(arr, 1.0 if is_float else self.intrinsics.depth_scale, where)

@@ -83,7 +83,11 @@ class R3DTake(StreamTake):
         super().__init__(root, intrinsics, [Path(f"{root}#{n}") for n in names], meta=meta)
         self._names, self._conf, self._threshold = names, conf, threshold
         self._local = threading.local()
-        self.colour = [f"{root}#{n.replace('.depth', '.jpg')}" for n in names]
+        self.colour = [n.replace(".depth", ".jpg") for n in names]
+
+    def _colour(self, ref):
+        import cv2
+        return cv2.imdecode(np.frombuffer(self._zip().read(ref), np.uint8), cv2.IMREAD_COLOR)
 
     def _zip(self):
         z = getattr(self._local, "zip", None)
