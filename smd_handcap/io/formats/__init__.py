@@ -105,6 +105,11 @@ def open_take(path, format: str | None = None, options: TakeOptions | None = Non
     path = Path(path)
     if not path.exists():
         raise TakeError(f"{path}: take not found")
+    single = name in ("realsense", "kinect", "record3d", "stack")
+    if single and path.is_dir():
+        raise TakeError(f"{path}: a folder, but format {name} is a single file")
+    if not single and not path.is_dir():
+        raise TakeError(f"{path}: a file, but format {name} is a folder")
     try:
         if name == "take":
             from ..take import Take as FolderTake

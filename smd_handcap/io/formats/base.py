@@ -335,7 +335,7 @@ def fps_from_times(times, default=30.0) -> float:
     d = d[np.isfinite(d) & (d > 0)]
     if not len(d):
         return default
-    fps = 1.0 / float(np.median(d))
+    fps = round(1.0 / float(np.median(d)), 2)          # timestamps' jitter is no frame rate
     return fps if math.isfinite(fps) and 0 < fps < 10000 else default
 
 
