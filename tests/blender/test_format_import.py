@@ -29,7 +29,19 @@ def _takes(root: Path):
         "tum": (write_tum(root / "tum", frames), None, "tum-fr2"),
         "stack": (root / "stack.npz", None, ""),
         "sequence": (write_tum(root / "seq", frames) / "depth", "sequence", "52,53,31.7,23.2"),
+        "nyu": (_nyu(root / "nyu"), "nyu", ""),
     }
+
+
+def _nyu(folder):
+    import cv2
+    folder.mkdir()
+    mm = np.full((480, 640), 700, np.uint16)
+    mm[100:200, 300:400] = 650
+    bgr = np.zeros((480, 640, 3), np.uint8)
+    bgr[..., 0], bgr[..., 1] = mm & 0xFF, mm >> 8          # B = low byte, G = high byte
+    cv2.imwrite(str(folder / "depth_1_0000001.png"), bgr)
+    return folder
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +50,7 @@ def takes(tmp_path_factory):
 
 
 @pytest.mark.parametrize("name", ["realsense", "kinect", "kinect-binned", "record3d", "record3d-export",
-                                  "stray", "tum", "stack", "sequence"])
+                                  "stray", "tum", "stack", "sequence", "nyu"])
 def test_import_each_format(scene, takes, name):
     import bpy
 

@@ -409,6 +409,7 @@ def test_r3d_that_is_a_plain_zip(tmp_path):
     assert "x.r3d" in _msg(p)
 
 
+@pytest.mark.slow
 def test_track_accepts_a_camera_file(tmp_path):
     """track reads a .bag directly (a tiny one: the hand is not there, the frames are lost or not,
     but the run completes and writes one row per frame)."""
@@ -438,3 +439,16 @@ def test_colour_frames_of_the_samples_and_r3d(tmp_path):
     r3d = Take.open(write_r3d(tmp_path / "a.r3d", FRAMES))
     assert r3d.read_colour(2).shape == (8, 8, 3)
     assert Take.open(write_bag(tmp_path / "d.bag", K64, FRAMES[:1])).read_colour(0) is None
+
+
+def test_convert_writes_a_lost_frame_empty_and_says_so(tmp_path, capsys):
+    d = tmp_path / "seq"
+    d.mkdir()
+    for i in (0, 2):
+        cv2.imwrite(str(d / f"{i}.png"), np.full((48, 64), 600, np.uint16))
+    out = tmp_path / "conv"
+    assert main(["convert", str(d), str(out), "--intrinsics", "52,53,31.7,23.2"]) == 0
+    io = capsys.readouterr()
+    assert "1 unreadable frame(s) written empty" in io.out and "frame 1:" in io.err
+    got = list(Take.open(out).frames())
+    assert [f.ok for f in got] == [True, False, True]        # still lost after conversion
