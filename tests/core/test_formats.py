@@ -89,6 +89,14 @@ def test_bag_roundtrip(tmp_path, version, compression):
     assert np.array_equal(take.read(2), got[2])
 
 
+def test_plain_ros_bag_depthai_style(tmp_path):
+    path = write_bag(tmp_path / "oak.bag", K64, FRAMES, ros_topic="/oak/stereo/depth")
+    take = Take.open(path)
+    assert take.format == "realsense" and len(take) == 4 and take.intrinsics.fx == 52.0
+    assert take.intrinsics.fps == pytest.approx(15.0)
+    assert np.abs(take.read(3) - FRAMES[3]).max() <= 0.0005 + 1e-6
+
+
 def test_bag_file_version_5_refused(tmp_path):
     path = write_bag(tmp_path / "t.bag", K64, FRAMES[:1], version=5)
     with pytest.raises(TakeError, match="file version 5"):

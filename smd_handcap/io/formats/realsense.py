@@ -221,13 +221,24 @@ def _open(path, r, options):
     if version is not None and version not in VERSIONS:
         raise TakeError(f"{path}: RealSense file version {version} (this reader knows {VERSIONS[0]}-{VERSIONS[-1]})")
     depth = sorted((c for c in r.connections if DEPTH_TOPIC.match(c.topic)), key=lambda c: c.topic)
-    if not depth:
-        topics = sorted({c.topic for c in r.connections})
-        raise TakeError(f"{path}: no depth stream (no /device_N/sensor_N/Depth_N/image/data topic; "
-                        f"has {len(topics)} topic(s){': ' + ', '.join(topics[:4]) if topics else ''})")
-    conn = depth[0]
-    base = conn.topic[:-len("/image/data")]
-    dev, sensor, _ = DEPTH_TOPIC.match(conn.topic).groups()
+    if depth:
+        conn = depth[0]
+        base = conn.topic[:-len("/image/data")]
+        dev, sensor, _ = DEPTH_TOPIC.match(conn.topic).groups()
+        info_topic = f"{base}/info/camera_info"
+    else:       # a plain ROS bag (DepthAI, ROS drivers): an Image topic named depth, REP 118 units
+        plain = sorted((c for c in r.connections if "depth" in c.topic.lower()
+                        and c.msgtype.replace("/msg/", "/") == "sensor_msgs/Image"), key=lambda c: c.topic)
+        if not plain:
+            topics = sorted({c.topic for c in r.connections})
+            raise TakeError(f"{path}: no depth stream (no /device_N/sensor_N/Depth_N/image/data topic, no "
+                            f"Image topic named depth; has {len(topics)} topic(s)"
+                            f"{': ' + ', '.join(topics[:4]) if topics else ''})")
+        conn = plain[0]
+        base = conn.topic.rsplit("/", 1)[0]
+        dev = sensor = None
+        info_topic = next((c.topic for c in r.connections if c.topic.startswith(base + "/")
+                           and c.topic.endswith("camera_info")), f"{base}/camera_info")
     idx = getattr(r, "indexes", {}).get(conn.id)
     if idx is not None:
         times = sorted(e.time for e in idx)
@@ -236,14 +247,16 @@ def _open(path, r, options):
     if not times:
         raise TakeError(f"{path}: the depth stream {conn.topic} holds no frames")
     meta = {"file_version": version, "depth_topic": conn.topic}
-    unit = _value(r, f"/device_{dev}/sensor_{sensor}/option/Depth Units/value",
+    unit = None if dev is None else _value(r, f"/device_{dev}/sensor_{sensor}/option/Depth Units/value",
                   lambda d: float(f"{struct.unpack('<f', d[:4])[0]:.7g}"))   # float32 -> 0.001, not 0.00100000005
     if options.depth_scale:
         unit = options.depth_scale
+    elif unit is None and dev is None:
+        unit = 0.001                          # REP 118: 16UC1 depth is millimetres (32FC1 metres)
     elif unit is None or not (np.isfinite(unit) and 0 < unit < 1):
         meta["note"] = f"no usable Depth Units option ({unit!r}): 0.001 m assumed"
         unit = 0.001
-    fps = _value(r, f"{base}/info", lambda d: struct.unpack("<I", d[:4])[0])
+    fps = None if dev is None else _value(r, f"{base}/info", lambda d: struct.unpack("<I", d[:4])[0])
     if options.fps:
         fps = options.fps
     elif not fps:
@@ -257,17 +270,17 @@ def _open(path, r, options):
     if options.intrinsics is not None:
         intr = parse_intrinsics(options.intrinsics, w, h, str(path), depth_scale=unit, fps=fps)
     else:
-        info = _value(r, f"{base}/info/camera_info", parse_camera_info)
+        info = _value(r, info_topic, parse_camera_info)
         if info is None:
-            raise TakeError(f"{path}: no intrinsics ({base}/info/camera_info missing or unreadable): "
-                            "give --intrinsics")
+            raise TakeError(f"{path}: no intrinsics ({info_topic} missing or unreadable): give --intrinsics")
         ih, iw, K = info
         if (ih, iw) != (h, w):
             raise TakeError(f"{path}: camera_info is for {iw}x{ih} but the depth frames are {w}x{h}")
-        intr = make_intrinsics(f"{path} ({base}/info/camera_info)", w, h, K[0], K[4], K[2], K[5], unit, fps)
+        intr = make_intrinsics(f"{path} ({info_topic})", w, h, K[0], K[4], K[2], K[5], unit, fps)
     intr = make_intrinsics(path, w, h, intr.fx, intr.fy, intr.cx, intr.cy, unit, fps)
     take = BagTake(path, intr, times, conn.topic, meta)
-    colour = [c for c in r.connections if re.match(rf"^/device_{dev}/sensor_\d+/Color_\d+/image/data$", c.topic)]
+    colour = [c for c in r.connections if dev is not None
+              and re.match(rf"^/device_{dev}/sensor_\d+/Color_\d+/image/data$", c.topic)]
     if colour:
         cidx = getattr(r, "indexes", {}).get(colour[0].id) or []
         ct = np.array(sorted(e.time for e in cidx), np.int64)

@@ -160,10 +160,21 @@ class BagWriter:
 
 def write_bag(path, intrinsics: Intrinsics, depth_frames_m: Iterable, *, version: int = 3,
               depth_unit: float = 0.001, compression: str = "none", camera_info: bool = True,
-              depth_stream: bool = True, fps: int | None = None) -> Path:
-    """A RealSense-SDK-style .bag of the depth frames (metres, 0 = no data)."""
+              depth_stream: bool = True, fps: int | None = None, ros_topic: str | None = None) -> Path:
+    """A RealSense-SDK-style .bag of the depth frames (metres, 0 = no data); with `ros_topic`
+    (e.g. /oak/stereo) a plain ROS bag instead: TOPIC/image_raw (16UC1 mm) + TOPIC/camera_info."""
     path = Path(path)
     w = BagWriter(path, compression)
+    if ros_topic:
+        w.write(f"{ros_topic}/camera_info", "sensor_msgs/CameraInfo", 1, camera_info_msg(intrinsics))
+        step = int(1e9 / (fps or intrinsics.fps))
+        for k, depth in enumerate(depth_frames_m):
+            mm = np.clip(np.rint(np.nan_to_num(np.asarray(depth, np.float64)) * 1000), 0, 65535)
+            t = 1_000_000_000 + k * step
+            w.write(f"{ros_topic}/image_raw", "sensor_msgs/Image", t,
+                    image_msg(mm.astype(np.uint16), k, t, encoding="16UC1"))
+        w.close()
+        return path
     base = "/device_0/sensor_0/Depth_0"
     fps = int(round(fps or intrinsics.fps))
     w.write("/file_version", "std_msgs/UInt32", 1, struct.pack("<I", version))
