@@ -16,6 +16,27 @@ ASSETS = Path(__file__).resolve().parent / "assets"
 WEBXR_HANDS = ASSETS / "webxr-generic-hand"        # MIT, see its LICENSE.md
 
 
+class _CheckoutRootAsFolder:
+    """The checkout's root holds the add-on's __init__.py (Blender's package), not tests: collect
+    it as a plain folder, so pytest never imports that __init__.py on its own, which fails where
+    the checkout's folder name is no Python identifier (a worktree such as `wt-formats`).
+    Registered as a plugin, not a hook of this conftest: the root is collected above tests/."""
+
+    @pytest.hookimpl(tryfirst=True)
+    def pytest_collect_directory(self, path, parent):
+        if Path(path).resolve() == ROOT:
+            return pytest.Dir.from_parent(parent, path=Path(path))
+        return None
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def pytest_configure(config):
+    if not config.pluginmanager.has_plugin("smd_handcap_root_as_folder"):
+        config.pluginmanager.register(_CheckoutRootAsFolder(), "smd_handcap_root_as_folder")
+
+
 def pytest_collection_modifyitems(config, items):
     """Everything under tests/blender/ needs the bpy wheel: marked `blender`."""
     blender = Path(__file__).resolve().parent / "blender"
@@ -28,6 +49,8 @@ def pytest_collection_modifyitems(config, items):
 def ext():
     """The extension enabled from this checkout inside the bpy wheel; returns its package
     (e.g. `ext.operators`, `ext.smd_handcap`)."""
+    import bpy  # noqa: F401  (first: addon_utils is importable only once bpy is)
+
     from tests import blender_env
     return blender_env.enable_from_checkout()
 
