@@ -169,8 +169,13 @@ class StreamTake(Take):
         """Frame i -> depth (H,W) float32 m, 0 = no data, unchecked. Raises FrameError."""
         raise NotImplementedError
 
+    def _finish(self, i: int, raw) -> np.ndarray:
+        """Decode what `_iter_raw` yielded when it is not an array yet (in the consumer's thread)."""
+        raise NotImplementedError
+
     def _iter_raw(self, start: int, stop: int) -> Iterator[tuple[int, np.ndarray | None, str | None]]:
-        """(i, depth or None, error or None) for i in [start, stop), in order."""
+        """(i, depth or None, error or None) for i in [start, stop), in order; a sequential
+        reader may yield raw bytes instead of depth, decoded by `_finish` in the consumer."""
         for i in range(start, stop):
             try:
                 yield i, self._load(i), None
@@ -286,6 +291,11 @@ class StreamTake(Take):
                 while expect < i:          # the reader skipped frames: they are missing
                     yield self._frame(expect, None, "frame missing from the recording")
                     expect += 1
+                if error is None and not isinstance(depth, np.ndarray):
+                    try:                   # the reader handed over raw bytes: decode them here
+                        depth = self._finish(i, depth)
+                    except FrameError as exc:
+                        depth, error = None, exc.reason
                 yield self._frame(i, depth, error)
                 expect = i + 1
             while expect < stop:

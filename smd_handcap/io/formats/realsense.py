@@ -133,6 +133,9 @@ class BagTake(StreamTake):
         img = img[..., :3]
         return np.ascontiguousarray(img[..., ::-1] if enc.startswith("rgb") else img)
 
+    def _finish(self, i, raw):
+        return self._convert(raw, self.frame_paths[i])
+
     def _convert(self, data, where):
         arr, is_float = image_depth(data, where)
         return to_metres(arr, 1.0 if is_float else self.intrinsics.depth_scale, where)
@@ -177,10 +180,7 @@ class BagTake(StreamTake):
                     i += 1
                 if i >= stop:
                     break
-                try:
-                    yield i, self._convert(data, self.frame_paths[i]), None
-                except FrameError as exc:
-                    yield i, None, exc.reason
+                yield i, bytes(data), None       # decoded by the consumer (_finish): two threads at work
                 i += 1
         finally:
             r.close()
