@@ -37,8 +37,9 @@ def make_parser(prog: str) -> argparse.ArgumentParser:
     from ..smd_handcap.cli import add_pass_arguments  # the core `track`'s own, as it has them
     p = argparse.ArgumentParser(prog=prog, description=DESCRIPTION)
     p.add_argument("take", metavar="TAKE", nargs="+",
-                   help="take folder (intrinsics.json + depth/*.png); several takes are baked "
-                        "one after the other onto the same rig, an action each ({take} in an "
+                   help="take: folder (intrinsics.json + depth/*.png) or a camera's recording (.bag, "
+                        ".mkv, .r3d, Stray Scanner / TUM / image folder, .npy/.npz); several takes are "
+                        "baked one after the other onto the same rig, an action each ({take} in an "
                         "--export or --npz name stands for each take's name)")
     p.add_argument("--start-frame", type=int, default=1, metavar="N",
                    help="scene frame of each take's first frame (default 1)")
@@ -85,6 +86,8 @@ def make_parser(prog: str) -> argparse.ArgumentParser:
                         "low-pass (smoother and closer to the truth in bench.smoothing_bench)")
     p.add_argument("--action", metavar="NAME", help="name of the baked action (default: the take's)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    from ..smd_handcap.io.formats.commands import add_take_arguments
+    add_take_arguments(p)                      # --format, --intrinsics ... (as the core's track)
     return p
 
 
@@ -147,9 +150,8 @@ def _outputs_ok(args) -> None:
     if args.tolerance < 0:
         raise JobError(f"--tolerance {args.tolerance:g}: must be >= 0 mm")
     for t in args.take:
-        if not Path(t).is_dir():
-            raise JobError(f"{t}: take folder not found" if not Path(t).exists()
-                           else f"{t}: not a folder")
+        if not Path(t).exists():
+            raise JobError(f"{t}: take not found")
     names = [take_name(t) for t in args.take]
     dup = {n for n in names if names.count(n) > 1}
     if dup:
@@ -284,9 +286,12 @@ def job(args, log) -> dict:
     staged = _Staged()
     t_setup = t_solve = time.perf_counter()
     try:
+        from ..smd_handcap.io.formats.commands import options_from_args
+        fmt, options = options_from_args(args)
         for i, take_dir in enumerate(args.take):
             try:
-                take, camera, _preview = import_take(context, take_dir, frame_start=args.start_frame)
+                take, camera, _preview = import_take(context, take_dir, frame_start=args.start_frame,
+                                                     format=fmt, options=options)
             except TakeError as exc:
                 raise JobError(str(exc)) from None
             if arm is None:

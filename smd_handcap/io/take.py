@@ -86,7 +86,16 @@ class Take:
         self.frame_paths = frame_paths
 
     @classmethod
-    def open(cls, path) -> "Take":
+    def open(cls, path, format: str | None = None, options=None) -> "Take":
+        """Open a take: this exchange folder, or any camera format of `io/formats/` (a .bag,
+        .mkv, .r3d, Stray Scanner / TUM / image folder, .npy/.npz stack), detected from the
+        path unless `format` names it; `options` (formats.TakeOptions) gives what a format
+        may lack (intrinsics, depth scale, fps, confidence threshold). Raises TakeError."""
+        from .formats import open_take
+        return open_take(path, format, options)
+
+    @classmethod
+    def _open_folder(cls, path) -> "Take":
         """Validate the folder, intrinsics.json and frame list; frames are not loaded.
 
         The first frame is decoded once so a take of unreadable files (wrong format, size or
@@ -128,13 +137,17 @@ class Take:
         return read_frame(self.frame_paths[i], self.intrinsics)
 
     def frames(self, start: int = 0, stop: int | None = None) -> Iterator[Frame]:
-        """Stream frames [start, stop) one at a time; a bad frame yields depth None, error set."""
-        for i in range(start, len(self) if stop is None else min(stop, len(self))):
-            path = self.frame_paths[i]
-            try:
-                yield Frame(i, path, read_frame(path, self.intrinsics), None)
-            except FrameError as exc:
-                yield Frame(i, path, None, exc.reason)
+        """Stream frames [start, stop) in order; a bad frame yields depth None, error set.
+        A few frames are decoded ahead by two threads (formats/base.py: read_ahead)."""
+        from .formats.base import read_ahead
+        yield from read_ahead(self._frame, range(start, len(self) if stop is None else min(stop, len(self))))
+
+    def _frame(self, i: int) -> Frame:
+        path = self.frame_paths[i]
+        try:
+            return Frame(i, path, read_frame(path, self.intrinsics), None)
+        except FrameError as exc:
+            return Frame(i, path, None, exc.reason)
 
     def __iter__(self) -> Iterator[Frame]:
         return self.frames()

@@ -54,6 +54,7 @@ class TakeSolve:
         self.ahead: list[FrameResult] = []        # forward results, in frame order
         self.behind: list[FrameResult] = []       # backward results, last frame first
         self.results: list[FrameResult] = []      # per solved frame, in frame order
+        self._stream = None                       # the forward pass's frames, read ahead
 
     @property
     def total(self) -> int:
@@ -78,7 +79,18 @@ class TakeSolve:
         return self.frames[:len(self.results)]
 
     def _read(self, i: int):
-        frame = next(self.take.frames(i, i + 1))
+        """(depth (H,W) m or None, error or None) of take frame i: going forward from the
+        take's stream (which reads a few frames ahead), going back one at a time."""
+        if len(self.ahead) < len(self.frames):
+            if self._stream is None:
+                contiguous = self.frames == list(range(i, i + len(self.frames) - len(self.ahead)))
+                self._stream = self.take.frames(i, self.frames[-1] + 1) if contiguous else iter(())
+            frame = next(self._stream, None)
+            if frame is None or frame.index != i:
+                self._stream = iter(())          # not a contiguous run: one at a time from here
+                frame = next(self.take.frames(i, i + 1))
+        else:
+            frame = next(self.take.frames(i, i + 1))
         return frame.depth, frame.error
 
     def step(self) -> Step:
