@@ -167,6 +167,26 @@ class Tracker:
         plane = find_plane(depth, self.intr, self._plane_rng, min_share=s.plane_share)
         return depth if plane is None else remove_plane(depth, self.intr, plane, s.plane_tol)
 
+    def _resize_given(self, problem, p) -> np.ndarray:
+        """The size the start pose's keypoints gave, fitted with the pose on the first frame
+        (`fit_size`, `size_profile`): keypoints placed by eye or by another hand's joints put
+        the wrist elsewhere, and the size from their spans was 16 % too large on a real take
+        (the frame then lost). Kept only if it fits the frame better; returns the pose."""
+        s_new, p_new = fit_size(problem, p, self.scale)
+        s_new, p_new = size_profile(problem, p_new, s_new)
+        before = problem.fit_report(p).badness
+        problem.scale = s_new = float(np.clip(s_new, *SCALE_LIMITS))
+        after = problem.fit_report(p_new)
+        if after.badness >= before:
+            problem.scale = self.scale
+            problem.update_visibility(p)
+            return p
+        self.scale = s_new
+        self._scale_estimates = [s_new] * max(1, self.settings.calibration.size_frames)
+        problem.last_fit = after
+        problem.update_visibility(p_new)
+        return p_new
+
     def _second_opinion(self, depth, p, iters, problem):
         """A track that fits doubtfully frame after frame (a hand fitted back to front, a
         palm slid onto the forearm or lagging a turning fist, fingers left behind as they
@@ -268,7 +288,7 @@ class Tracker:
         c = self.settings.calibration
         votes = self._scale_estimates
         if self._size_given:
-            size = f"hand size {self.scale:.3f} from the start pose's keypoints"
+            size = f"hand size {self.scale:.3f} from the start pose's keypoints, fitted on its frame"
         elif c.size_frames == 0:
             size = f"hand size {self.scale:.3f} as given (calibration off)"
         elif votes:
@@ -505,7 +525,10 @@ class Tracker:
         if self._start is not None:
             p, self._start = self._start, None
             self._last_good = p          # a given start that fits badly is recovered from, not
-            return self._solve(depth, p, self.settings.init.iterations, near=True)   # dropped
+            p, iters, problem = self._solve(depth, p, self.settings.init.iterations, near=True)  # dropped
+            if problem is not None and self._size_given:
+                p = self._resize_given(problem, p)
+            return p, iters, problem
         if self._last_good is not None:
             # the hand is usually still near where the track was lost: if a solve from there
             # fits well, that is the answer (blob hypotheses start from an open hand at the

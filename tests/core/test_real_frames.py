@@ -50,3 +50,19 @@ def test_the_take_s_fit_level_sets_its_gates():
     assert tracker.residual_gate(0.008, 2.0) == pytest.approx(0.013)
     tracker._fits += [0.02] * 10
     assert tracker.fit_level == lost.floor_max                    # capped
+
+
+def test_a_start_pose_s_size_is_fitted_on_its_frame():
+    """The by-eye start pose of take 230536 spans 16 % more than the model's hand from wrist
+    to knuckles (the wrist clicked down the forearm): the size it gives is fitted with the
+    pose on the first frame, which then fits instead of being lost."""
+    take = Take.open(REAL / "sr305_s0_230536")
+    eye = np.array(json.loads((take.root / "start_pose_by_eye.json").read_text())["keypoints"])
+    from smd_handcap.fit.calibration import keypoint_scale
+    given = keypoint_scale(default_hand(), eye)
+    tracker = Tracker(default_hand(), take.intrinsics)
+    tracker.start(init_keypoints=eye)
+    r = tracker.track(take.read(0))
+    assert given > 1.1 and tracker.scale < given - 0.1
+    assert not r.lost, r.error
+    assert np.linalg.norm(r.keypoints[TIPS] - eye[TIPS], axis=1).mean() < 0.025
