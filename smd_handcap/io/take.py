@@ -209,7 +209,7 @@ def _read_image(path: Path, intr: Intrinsics) -> np.ndarray:
         bits = img.dtype.itemsize * 8
         raise FrameError(path, f"expected 16-bit depth, got {bits}-bit ({img.dtype}) image")
     _check_size(path, img.shape, intr)
-    return (img.astype(np.float32) * np.float32(intr.depth_scale))
+    return np.multiply(img, np.float32(intr.depth_scale), dtype=np.float32)   # one pass, no copy first
 
 
 def _read_npy(path: Path, intr: Intrinsics) -> np.ndarray:
