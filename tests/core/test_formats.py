@@ -460,3 +460,22 @@ def test_convert_writes_a_lost_frame_empty_and_says_so(tmp_path, capsys):
     assert "1 unreadable frame(s) written empty" in io.out and "frame 1:" in io.err
     got = list(Take.open(out).frames())
     assert [f.ok for f in got] == [True, False, True]        # still lost after conversion
+
+
+def test_stray_colour_frames_come_from_its_video(tmp_path):
+    """rgb.mp4 (one video frame per depth frame) is read through OpenCV's FFmpeg: the colour
+    frame of depth frame i is video frame i, at the video's own size."""
+    frames = [plane(192, 256, k) for k in range(3)]
+    root = write_stray(tmp_path / "s", frames, rgb=None, K=(240.0, 240.0, 160.0, 120.0))
+    colours = [(40, 90, 200), (200, 40, 90), (90, 200, 40)]                     # BGR per frame
+    video = cv2.VideoWriter(str(root / "rgb.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 60.0, (320, 240))
+    assert video.isOpened()
+    for c in colours:
+        video.write(np.full((240, 320, 3), c, np.uint8))
+    video.release()
+    take = Take.open(root)
+    assert take.intrinsics.fx == pytest.approx(240 * 256 / 320)             # K scaled from the video's size
+    for i in (2, 0, 1):                                                     # sought, then read on
+        img = take.read_colour(i)
+        assert img.shape == (240, 320, 3)
+        assert np.abs(img.reshape(-1, 3).mean(0) - colours[i]).max() < 12, i

@@ -98,6 +98,24 @@ class StrayTake(StreamTake):
     def __init__(self, root, intrinsics, paths, present, conf_dir, threshold, meta):
         super().__init__(root, intrinsics, paths, meta=meta)
         self._present, self._conf_dir, self._threshold = present, conf_dir, threshold
+        video = Path(root) / "rgb.mp4"
+        if video.is_file():                  # the app writes one video frame per depth frame
+            self.colour = [frame_number(q) for q in paths]
+            self._video, self._capture, self._next = video, None, 0
+
+    def _colour(self, k: int):
+        """Video frame k of rgb.mp4 (BGR, the video's own size), decoded by OpenCV's FFmpeg;
+        read on from the last frame where the next one is asked for, else sought to."""
+        if self._capture is None:
+            self._capture = cv2.VideoCapture(str(self._video))
+            self._next = 0
+            if not self._capture.isOpened():
+                raise FrameError(self._video, "colour video unreadable")
+        if k != self._next:
+            self._capture.set(cv2.CAP_PROP_POS_FRAMES, k)
+        ok, img = self._capture.read()
+        self._next = k + 1
+        return img if ok else None
 
     def _load(self, i):
         path = self.frame_paths[i]
