@@ -12,23 +12,19 @@ DIGIT_RIGIFY = {"thumb": "thumb", "index": "f_index", "middle": "f_middle", "rin
                 "little": "f_pinky"}
 
 
+def metarig_bones(side: str = "right", prefix: str = "") -> dict:
+    """{model bone: Rigify metarig bone}, each name behind `prefix`."""
+    s = ".R" if side == "right" else ".L"
+    out = {"palm": f"{prefix}hand{s}"}
+    for d in dofs.DIGITS:
+        for k in (1, 2, 3):
+            out[f"{d}{k}"] = f"{prefix}{DIGIT_RIGIFY[d]}.0{k}{s}"
+    return out
+
+
 def rigify_def_bones(side: str = "right") -> dict:
     """{model bone: Rigify deform bone} (the bones that move the mesh)."""
-    s = ".R" if side == "right" else ".L"
-    out = {"palm": f"DEF-hand{s}"}
-    for d in dofs.DIGITS:
-        for k in (1, 2, 3):
-            out[f"{d}{k}"] = f"DEF-{DIGIT_RIGIFY[d]}.0{k}{s}"
-    return out
-
-
-def metarig_bones(side: str = "right") -> dict:
-    s = ".R" if side == "right" else ".L"
-    out = {"palm": f"hand{s}"}
-    for d in dofs.DIGITS:
-        for k in (1, 2, 3):
-            out[f"{d}{k}"] = f"{DIGIT_RIGIFY[d]}.0{k}{s}"
-    return out
+    return metarig_bones(side, prefix="DEF-")
 
 
 def add_metarig():
