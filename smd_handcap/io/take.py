@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import os
 import re
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Iterator
@@ -217,7 +218,7 @@ def _read_npy(path: Path, intr: Intrinsics) -> np.ndarray:
         arr = np.load(path, allow_pickle=False)
     except FileNotFoundError:
         raise FrameError(path, "file not found") from None
-    except (ValueError, OSError, EOFError) as exc:
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:   # (zip bytes: np.load tries .npz)
         raise FrameError(path, f"unreadable or corrupt .npy file ({exc})") from None
     if not isinstance(arr, np.ndarray) or arr.ndim != 2:
         raise FrameError(path, f"expected a 2-D depth array, got shape {getattr(arr, 'shape', '?')}")

@@ -5,7 +5,7 @@ import zipfile
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -15,7 +15,10 @@ from smd_handcap.io.formats.writers import kinect_calibration, write_bag, write_
 from smd_handcap.io.take import FrameError, Take, TakeError
 from tests.core.format_writers import plane, write_r3d
 
-SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+# derandomized: the same examples on every run (a CI run must not pass or fail by chance);
+# cases a random run once found are pinned with @example
+SETTINGS = settings(max_examples=60, deadline=None, derandomize=True,
+                    suppress_health_check=[HealthCheck.function_scoped_fixture])
 OPTS = TakeOptions(intrinsics="20,20,7.5,5.5")
 K16 = Intrinsics(16, 12, 20.0, 20.0, 7.5, 5.5, 0.001, 30.0)
 
@@ -139,6 +142,7 @@ def test_random_text_in_folder_formats(tmp_path, text, target):
 
 @SETTINGS
 @given(data=st.binary(max_size=600), suffix=st.sampled_from([".exr", ".png", ".pgm", ".tif", ".npy"]))
+@example(data=b"PK\x03\x04", suffix=".npy")          # a zip's magic as a .npy: np.load tried .npz
 def test_random_bytes_as_a_frame(tmp_path, data, suffix):
     """A frame file of random bytes in a sequence, first (the take fails) or second (that frame is lost)."""
     import cv2

@@ -132,3 +132,12 @@ def test_writer_streams_and_keeps_work_after_an_exception(tmp_path):
     assert not (tmp_path / "none.npz").exists()
     with pytest.raises(ResultError, match="closed"):
         w.append(rs[0])
+
+
+def test_a_truncated_zip_is_a_result_error_naming_the_file(tmp_path):
+    """A result file cut off after a zip's first bytes: ResultError, not zipfile's own error."""
+    from smd_handcap.io.results import ResultError, load_result
+    bad = tmp_path / "cut.npz"
+    bad.write_bytes(b"PK\x03\x04")
+    with pytest.raises(ResultError, match="cut.npz"):
+        load_result(bad)

@@ -14,6 +14,7 @@ a preset, or a .json).
 """
 from __future__ import annotations
 
+import zipfile
 from pathlib import Path
 
 import cv2
@@ -36,7 +37,7 @@ def decode(path: Path) -> np.ndarray:
     if suffix == ".npy":
         try:
             arr = np.load(path, allow_pickle=False)
-        except (ValueError, OSError, EOFError) as exc:
+        except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:   # (zip bytes: np.load tries .npz)
             raise FrameError(path, f"unreadable or corrupt .npy file ({exc})") from None
         if not isinstance(arr, np.ndarray):
             raise FrameError(path, "not a single array")
