@@ -137,10 +137,14 @@ def split_table(split: str, frames: int, scenes, starts=(False, True)) -> list[d
             print(fmt(f"{spec.scene} {spec.hand} {spec.motion} s{spec.seed}", start, m), flush=True)
     for start in starts:
         sub = [r for r in rows if r["start"] == start]
+        # (a take lost on every frame has no error to average: counted apart, not NaN)
+        none = sum(not np.isfinite(r["mean_mm"]) for r in sub)
+        mean = np.nanmean([r["mean_mm"] for r in sub]) if none < len(sub) else float("nan")
         print(f"{'  mean over the split':52s} {'yes' if start else 'no':5s} "
-              f"{np.mean([r['mean_mm'] for r in sub]):6.1f} {np.mean([r['under20_pct'] for r in sub]):5.1f} "
+              f"{mean:6.1f} {np.mean([r['under20_pct'] for r in sub]):5.1f} "
               f"{sum(r['lost'] for r in sub):4d} {np.median([r['ms_median'] for r in sub]):6.0f} "
-              f"{np.median([r['ms_p95'] for r in sub]):6.0f}")
+              f"{np.median([r['ms_p95'] for r in sub]):6.0f}"
+              + (f"   ({none} take(s) lost on every frame, left out of the mean)" if none else ""))
     return rows
 
 
