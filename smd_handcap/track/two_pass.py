@@ -77,9 +77,10 @@ def combine(f: FrameResult, b: FrameResult, tracker: Tracker) -> FrameResult:
     else:
         p = mean_pose(f.params, b.params)
     lost = bool(f.lost and b.lost)
+    kept = [r for r in (f, b) if not r.lost] or [f, b]      # the residual of what was kept
     return FrameResult(params=p, keypoints=LOST_KEYPOINTS.copy() if lost else tracker.keypoints(p), lost=lost,
                        seconds=f.seconds + b.seconds, iterations=f.iterations + b.iterations,
-                       residual_mm=0.5 * (f.residual_mm + b.residual_mm), scale=tracker.scale,
+                       residual_mm=float(np.mean([r.residual_mm for r in kept])), scale=tracker.scale,
                        error=f.error if f.lost and b.lost else None)
 
 

@@ -72,6 +72,7 @@ def test_a_lost_pass_gives_way(take):
         assert not r.lost and r.error is None
         np.testing.assert_array_equal(r.params, good.params)
         assert r.seconds == pytest.approx(0.05)
+        assert r.residual_mm == good.residual_mm            # the kept pass's, not a mean with the lost
     assert combine(bad, bad, tracker).lost
     other = FrameResult(params=np.full(dofs.N_PARAMS, 0.05), keypoints=np.zeros((21, 3)), lost=False,
                         seconds=0.02, iterations=30, residual_mm=1.6)
