@@ -169,6 +169,13 @@ def size_profile(problem: DepthProblem, p: np.ndarray, scale: float, span: float
     return _parabola_minimum(grid, cost), fits[int(np.argmin(cost))]
 
 
+def best_size(problem: DepthProblem, p: np.ndarray, scale: float):
+    """(scale, params): pose and size fitted together from `scale` (`fit_size`), then the
+    sizes around that one compared with the pose fitted anew at each (`size_profile`)."""
+    s, q = fit_size(problem, p, scale)
+    return size_profile(problem, q, s)
+
+
 DIGIT_LIMITS = (0.85, 1.15)     # a digit's length relative to the (globally scaled) model
 
 

@@ -20,7 +20,7 @@ from ..depth import segment
 from ..depth.camera import Intrinsics
 from ..depth.observation import make_observation
 from ..depth.planes import find_plane, remove_plane
-from ..fit.calibration import DIGIT_LIMITS, SCALE_LIMITS, fit_size, keypoint_scale, refine_digits, size_profile
+from ..fit.calibration import DIGIT_LIMITS, SCALE_LIMITS, best_size, keypoint_scale, refine_digits
 from ..fit.objective import DepthProblem
 from ..fit.polish import polish
 from ..fit.sampling import Sampler, make_pool, posed_pool
@@ -169,11 +169,10 @@ class Tracker:
 
     def _resize_given(self, problem, p) -> np.ndarray:
         """The size the start pose's keypoints gave, fitted with the pose on the first frame
-        (`fit_size`, `size_profile`): keypoints placed by eye or by another hand's joints put
+        (`best_size`): keypoints placed by eye or by another hand's joints put
         the wrist elsewhere, and the size from their spans was 16 % too large on a real take
         (the frame then lost). Kept only if it fits the frame better; returns the pose."""
-        s_new, p_new = fit_size(problem, p, self.scale)
-        s_new, p_new = size_profile(problem, p_new, s_new)
+        s_new, p_new = best_size(problem, p, self.scale)
         before = problem.fit_report(p).badness
         problem.scale = s_new = float(np.clip(s_new, *SCALE_LIMITS))
         after = problem.fit_report(p_new)
@@ -413,8 +412,7 @@ class Tracker:
             if fit.rms < keep_rms and fit.coverage > c.keep_coverage and fit.explained > c.keep_explained:
                 self._digit_vote(problem, p)
             return p
-        s_new, p_new = fit_size(problem, p, self.scale)
-        s_new, p_new = size_profile(problem, p_new, s_new)
+        s_new, p_new = best_size(problem, p, self.scale)
         problem.scale = s_new
         good = problem.fit_report(p_new)
         problem.scale = self.scale

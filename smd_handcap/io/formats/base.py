@@ -254,28 +254,27 @@ class StreamTake(Take):
         stopped = threading.Event()
         END = object()
 
+        def put(item) -> bool:
+            """Queue `item`, waiting while the queue is full; False once the reader stopped."""
+            while not stopped.is_set():
+                try:
+                    q.put(item, timeout=0.1)
+                    return True
+                except queue.Full:
+                    continue
+            return False
+
         def produce():
             try:
                 for item in self._iter_raw(start, stop):
-                    while not stopped.is_set():
-                        try:
-                            q.put(item, timeout=0.1)
-                            break
-                        except queue.Full:
-                            continue
-                    if stopped.is_set():
+                    if not put(item):
                         return
                 item = END
             except (TakeError, FrameError) as exc:
                 item = exc
             except Exception as exc:           # a reader bug or a file changed under us
                 item = TakeError(f"{self.root}: read failed ({type(exc).__name__}: {exc})")
-            while not stopped.is_set():
-                try:
-                    q.put(item, timeout=0.1)
-                    return
-                except queue.Full:
-                    continue
+            put(item)
 
         t = threading.Thread(target=produce, name="smd_take_reader", daemon=True)
         t.start()
