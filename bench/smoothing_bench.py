@@ -85,9 +85,40 @@ def _best(tracked, make, configs):
     return min(configs, key=mean_error)
 
 
+# The held-out set (nothing is tuned on it): other sensor seeds, other hand sizes and digit
+# lengths for takes.py's motions, and in the plain scene eval_motions.py's motions and the
+# fast one on hands the tracker was not built from (the left WebXR hand, varied shapes).
+HELDOUT_PLAIN = (("fast", 1.0, 0.0, 1), ("fast", 1.1, 0.06, 2), ("grasp", 1.05, 0.08, 3),
+                 ("tap", 0.95, 0.06, 4), ("behind", 1.0, 0.0, 5))   # motion, scale, perturb, seed
+HELDOUT_SCENE = (("pinch", "webxr:left", 100), ("count", "varied:11:right", 101),
+                 ("spread", "varied:12:right", 102), ("pinch", "varied:13:left", 103),
+                 ("count", "webxr:left", 104), ("spread", "varied:14:right", 105),
+                 ("fast", "varied:11:right", 106))                   # motion, hand, seed
+
+
+def heldout_takes(frames: int) -> list[tuple[str, Path]]:
+    """(label, take folder) of the held-out set, rendered once into build/bench/."""
+    from bench.track_bench import ROOT, take_path
+    from smd_handcap.eval.splits import TakeSpec
+    from smd_handcap.synth.scene_takes import EVAL_TAKES_VERSION, write_eval_take
+    out = [(f"{m} s{sc:g} p{pe:g} seed{sd}", take_path(m, 320, 240, frames, sc, pe, sd))
+           for m, sc, pe, sd in HELDOUT_PLAIN]
+    assets = Path(__file__).resolve().parents[1] / "tests" / "assets" / "webxr-generic-hand"
+    for motion, hand, seed in HELDOUT_SCENE:
+        spec = TakeSpec("smoothing", "plain", hand, motion, seed, frames)
+        path = ROOT / f"{spec.name}_v{EVAL_TAKES_VERSION}"
+        if not (path / "gt.npz").exists():
+            write_eval_take(path, spec, assets)
+        out.append((f"{motion} {hand.replace('varied:', 'shape ')} seed{seed}", path))
+    return out
+
+
 def track(path: Path):
-    """(calibrated model, params (F,26), lost (F,)) of a take tracked both ways; kept beside
-    the take (smoothing_track.npz, smoothing_hand.npz) so the filters can be re-run."""
+    """(calibrated model, params (F,26), lost (F,)) of a take tracked both ways (from the
+    take's start_pose.json when it has one); kept beside the take (smoothing_track.npz,
+    smoothing_hand.npz) so the filters can be re-run."""
+    import json
+
     from smd_handcap.io.take import Take
     from smd_handcap.model.default_hand import default_hand
     from smd_handcap.model.hand_model import HandModel
@@ -99,7 +130,9 @@ def track(path: Path):
     take = Take.open(path)
     with np.load(path / "gt.npz") as z:
         side = str(z["side"])
-    solve = TakeSolve(take, default_hand(side))
+    start = path / "start_pose.json"
+    eye = np.array(json.loads(start.read_text())["keypoints"]) if start.is_file() else None
+    solve = TakeSolve(take, default_hand(side), init_keypoints=eye)
     results = solve.run()
     model = solve.tracker.calibrated_model()
     params = np.array([r.params for r in results])
@@ -134,55 +167,80 @@ def plot_png(path: Path, truth, raw, filt, title: str) -> None:
     cv2.imwrite(str(path), img)
 
 
+def load(takes) -> list:
+    """(name, calibrated model, params, lost, true keypoints) of each (name, folder)."""
+    out = []
+    for name, path in takes:
+        model, params, lost = track(path)
+        with np.load(path / "gt.npz") as z:
+            gt = z["keypoints"][:len(params)]
+        out.append((name, model, params, lost, gt))
+    return out
+
+
+def table(title: str, tracked, butter_hz, euro) -> list:
+    """Print one set's tables and its targets line; returns the per-take scores."""
+    results = [(name, scores(model, smoothed(params, lost, butter_hz=butter_hz, euro=euro), gt), gt)
+               for name, model, params, lost, gt in tracked]
+    print(f"\n== {title}: {len(tracked)} takes tracked both ways ==")
+    print("keypoint error, mean / worst frame (mm):")
+    print(f"{'take':28s} " + " ".join(f"{f:>15s}" for f in FILTERS))
+    for name, s_, _ in results:
+        print(f"{name:28s} " + " ".join(f"{s_[f]['mean']:6.2f} / {s_[f]['worst']:6.2f}" for f in FILTERS))
+    print(f"{'mean':28s} " + " ".join(
+        f"{np.mean([r[1][f]['mean'] for r in results]):6.2f} / "
+        f"{np.mean([r[1][f]['worst'] for r in results]):6.2f}" for f in FILTERS))
+    print("jitter of the keypoints / of their error, the tracker's noise (mm/frame^2; the truth's "
+          "own in the last column):")
+    print(f"{'take':28s} " + " ".join(f"{f:>15s}" for f in FILTERS) + f" {'truth':>6s}")
+    for name, s_, gt in results:
+        print(f"{name:28s} " + " ".join(f"{s_[f]['jitter']:6.2f} / {s_[f]['noise']:6.2f}" for f in FILTERS)
+              + f" {jitter_mm(gt):6.2f}")
+    print(f"{'mean':28s} " + " ".join(
+        f"{np.mean([r[1][f]['jitter'] for r in results]):6.2f} / "
+        f"{np.mean([r[1][f]['noise'] for r in results]):6.2f}" for f in FILTERS)
+        + f" {np.mean([jitter_mm(r[2]) for r in results]):6.2f}")
+    print(targets(results))
+    return results
+
+
+def targets(results) -> str:
+    """The issue's targets for the bake's adaptive filter (strength 0.5) on one set."""
+    def mean(f, k):
+        return float(np.mean([r[1][f][k] for r in results]))
+    raw_m, ad_m = mean("raw", "mean"), mean("adaptive", "mean")
+    raw_n, ad_n = mean("raw", "noise"), mean("adaptive", "noise")
+    raw_j, ad_j = mean("raw", "jitter"), mean("adaptive", "jitter")
+    fast = [r for r in results if r[0].startswith("fast")]
+    worse = max((r[1]["adaptive"]["worst"] - r[1]["raw"]["worst"] for r in fast), default=float("nan"))
+    return (f"targets (adaptive, strength 0.5): mean error {raw_m:.2f} -> {ad_m:.2f} mm "
+            f"({'lower' if ad_m < raw_m else 'NOT lower'}); the error's jitter (noise) "
+            f"x{ad_n / raw_n:.2f} ({'halved' if ad_n <= 0.5 * raw_n else 'NOT halved'}), the "
+            f"keypoints' x{ad_j / raw_j:.2f}; fast takes' worst frame at most {worse:+.2f} mm "
+            f"({'under' if worse < 2 else 'NOT under'} +2 mm)")
+
+
 def main(argv=None) -> int:
     from bench.track_bench import take_path
     ap = argparse.ArgumentParser(prog="python -m bench.smoothing_bench", description=__doc__.split("\n")[0])
     ap.add_argument("--frames", type=int, default=90)
     ap.add_argument("--motions", default="grasp,tap,fast,behind")
+    ap.add_argument("--no-heldout", action="store_true", help="only the tuning set")
     ap.add_argument("--png", default=str(Path(__file__).resolve().parents[1] / "build" / "bench"
                                          / "smoothing.png"))
     args = ap.parse_args(argv)
     hands = (("built-in", {}), ("other hand", dict(hand_scale=0.9, perturb=0.06)))
-    tracked = []
-    for motion in args.motions.split(","):
-        for label, kw in hands:
-            path = take_path(motion, 320, 240, args.frames, **kw)
-            model, params, lost = track(path)
-            with np.load(path / "gt.npz") as z:
-                gt = z["keypoints"][:len(params)]
-            tracked.append((f"{motion} {label}", model, params, lost, gt))
-    butter_hz = _best(tracked, lambda p, lost, c: butterworth(p, lost, 30.0, c), BUTTER_SWEEP)
-    euro = _best(tracked, lambda p, lost, c: one_euro(p, lost, 30.0, *c), EURO_SWEEP)
-    results = [(name, scores(model, smoothed(params, lost, butter_hz=butter_hz, euro=euro), gt), gt)
-               for name, model, params, lost, gt in tracked]
-    print(f"Smoothing, {len(tracked)} takes tracked both ways ({args.frames} frames, 320x240), "
-          f"Butterworth {butter_hz:g} Hz and One Euro (min {euro[0]:g} Hz, beta {euro[1]:g}) "
-          "tuned on these takes")
-    print("keypoint error, mean / worst frame (mm):")
-    print(f"{'take':20s} " + " ".join(f"{f:>15s}" for f in FILTERS))
-    for name, s_, _ in results:
-        print(f"{name:20s} " + " ".join(f"{s_[f]['mean']:6.2f} / {s_[f]['worst']:6.2f}" for f in FILTERS))
-    print(f"{'mean':20s} " + " ".join(
-        f"{np.mean([r[1][f]['mean'] for r in results]):6.2f} / "
-        f"{np.mean([r[1][f]['worst'] for r in results]):6.2f}" for f in FILTERS))
-    print("jitter of the keypoints / of their error (mm/frame^2; the truth's own in the last column):")
-    print(f"{'take':20s} " + " ".join(f"{f:>15s}" for f in FILTERS) + f" {'truth':>6s}")
-    for name, s_, gt in results:
-        print(f"{name:20s} " + " ".join(f"{s_[f]['jitter']:6.2f} / {s_[f]['noise']:6.2f}" for f in FILTERS)
-              + f" {jitter_mm(gt):6.2f}")
-    print(f"{'mean':20s} " + " ".join(
-        f"{np.mean([r[1][f]['jitter'] for r in results]):6.2f} / "
-        f"{np.mean([r[1][f]['noise'] for r in results]):6.2f}" for f in FILTERS))
-    raw_m = np.mean([r[1]["raw"]["mean"] for r in results])
-    ad_m = np.mean([r[1]["adaptive"]["mean"] for r in results])
-    raw_n = np.mean([r[1]["raw"]["noise"] for r in results])
-    ad_n = np.mean([r[1]["adaptive"]["noise"] for r in results])
+    tuning = load([(f"{motion} {label}", take_path(motion, 320, 240, args.frames, **kw))
+                   for motion in args.motions.split(",") for label, kw in hands])
+    butter_hz = _best(tuning, lambda p, lost, c: butterworth(p, lost, 30.0, c), BUTTER_SWEEP)
+    euro = _best(tuning, lambda p, lost, c: one_euro(p, lost, 30.0, *c), EURO_SWEEP)
+    print(f"Smoothing ({args.frames} frames, 320x240). Butterworth {butter_hz:g} Hz and One Euro "
+          f"(min {euro[0]:g} Hz, beta {euro[1]:g}) chosen on the tuning set, as were the adaptive "
+          "filter's constants; the held-out set is only reported")
+    results = table("tuning set", tuning, butter_hz, euro)
+    if not args.no_heldout:
+        table("held-out set", load(heldout_takes(args.frames)), butter_hz, euro)
     fast = [r for r in results if r[0].startswith("fast")]
-    worse = max((r[1]["adaptive"]["worst"] - r[1]["raw"]["worst"] for r in fast), default=float("nan"))
-    print(f"targets (the bake's adaptive filter, strength 0.5): mean error {raw_m:.2f} -> {ad_m:.2f} mm "
-          f"({'lower' if ad_m < raw_m else 'NOT lower'}); noise jitter x{ad_n / raw_n:.2f} "
-          f"({'halved' if ad_n <= 0.5 * raw_n else 'NOT halved'}); fast take's worst frame "
-          f"{worse:+.2f} mm ({'under' if worse < 2 else 'NOT under'} +2 mm)")
     if fast:
         name, s_, gt = fast[0]
         tip = dofs.KEYPOINT_NAMES.index("index_tip")

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from smd_handcap.model import dofs
-from smd_handcap.track.filter import adaptive_filter, filter_quaternions, noise_sigma
+from smd_handcap.track.filter import adaptive_filter, filter_quaternions, smoothing_ratio
 
 F = 300
 FPS = 30.0
@@ -66,12 +66,15 @@ def test_noise_reduction_on_smooth_trajectory():
     assert np.all(err_flt < err_raw / 1.3), err_raw / err_flt   # every parameter improves (>=1.5x)
 
 
-def test_noise_sigma_estimate_is_robust_to_motion_and_outliers():
+def test_the_ratio_follows_motion_over_noise():
+    # a column that moves fast gets a wider band than one that only jitters, and more
+    # noise on the same motion narrows it
     T = smooth_truth()
-    X = noisy(T)
-    X[::37, 10] += 0.5                                   # a few gross tracking glitches
-    s = noise_sigma(X, np.ones_like(X, bool))
-    np.testing.assert_allclose(s, NOISE, rtol=0.3)
+    T[:, TAP_JOINT] = 0.6 + 0.5 * np.sin(2 * np.pi * 2.0 * np.arange(F) / FPS)
+    good = np.ones_like(T, bool)
+    rho = smoothing_ratio(noisy(T), good)
+    assert rho[TAP_JOINT] > 10 * np.median(rho)
+    assert smoothing_ratio(noisy(T, scale=3.0), good)[TAP_JOINT] < rho[TAP_JOINT] / 3
 
 
 def test_pure_jitter_is_smoothed_strongly():

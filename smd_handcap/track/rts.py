@@ -1,0 +1,56 @@
+"""A fixed-interval Rauch–Tung–Striebel smoother for a constant-velocity model, per column.
+
+Each column of y (F,P) is read as a position x_t seen with white noise (variance 1) and
+moving with white acceleration of variance density `ratio` (per frame): state [x, v],
+x_{t+1} = x_t + v_t, the process noise q·[[1/3, 1/2], [1/2, 1]]. The smoothed position is a
+linear combination of every good value (weights falling off on both sides), zero-phase
+(the same read forwards or backwards), and a straight line passes unchanged (no
+acceleration). Only the ratio matters: at a steady ratio ρ the smoother's response is
+1 / (1 + (2 - 2cos ω)² / ρ) for ω in rad / frame, the cubic smoothing spline's, close to
+a zero-phase 2nd-order Butterworth low-pass with its −6 dB point where 2 − 2cos ω = √ρ.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+_DIFFUSE = 1e8      # the first state's variance: no prior on where the take starts
+
+
+def cv_smooth(y: np.ndarray, good: np.ndarray, ratio: np.ndarray) -> np.ndarray:
+    """Smoothed positions (F,P) of y (F,P); frames where `good` (F,P) is False are not used
+    as data (the model bridges them); ratio (P,) or (F,P): process / measurement noise
+    variance, per frame (larger follows the data more closely)."""
+    y = np.asarray(y, float)
+    F, P = y.shape
+    g = np.asarray(good, bool)
+    q = np.broadcast_to(np.asarray(ratio, float), (F, P))
+    yv = np.where(g, y, 0.0)
+    # forward Kalman filter; covariance as (a, b, c) = [[a, b], [b, c]], vectorised over P
+    xf, vf = np.zeros((F, P)), np.zeros((F, P))
+    af, bf, cf = np.zeros((F, P)), np.zeros((F, P)), np.zeros((F, P))
+    ap, bp, cp = np.zeros((F, P)), np.zeros((F, P)), np.zeros((F, P))
+    x, v = yv[0].copy(), np.zeros(P)
+    a, b, c = np.full(P, _DIFFUSE), np.zeros(P), np.full(P, _DIFFUSE)
+    for t in range(F):
+        if t:
+            x = x + v
+            a, b, c = (a + 2 * b + c + q[t] / 3, b + c + q[t] / 2, c + q[t])
+        ap[t], bp[t], cp[t] = a, b, c
+        k = np.where(g[t], 1.0 / (a + 1.0), 0.0)          # measurement variance 1
+        ka, kb = k * a, k * b
+        innov = yv[t] - x
+        x, v = x + ka * innov, v + kb * innov
+        a, b, c = a - ka * a, b - ka * b, c - kb * b
+        xf[t], vf[t], af[t], bf[t], cf[t] = x, v, a, b, c
+    # backward pass: gain G = P_t Aᵀ P⁻_{t+1}⁻¹, A = [[1, 1], [0, 1]]
+    xs, vs = xf.copy(), vf.copy()
+    for t in range(F - 2, -1, -1):
+        a1, b1, c1 = ap[t + 1], bp[t + 1], cp[t + 1]
+        det = a1 * c1 - b1 * b1
+        pa, pb, pc = af[t] + bf[t], bf[t], bf[t] + cf[t]   # P_t Aᵀ rows: [a+b, b], [b+c, c]
+        g00, g01 = (pa * c1 - pb * b1) / det, (pb * a1 - pa * b1) / det
+        g10, g11 = (pc * c1 - cf[t] * b1) / det, (cf[t] * a1 - pc * b1) / det
+        dx, dv = xs[t + 1] - (xf[t] + vf[t]), vs[t + 1] - vf[t]
+        xs[t] = xf[t] + g00 * dx + g01 * dv
+        vs[t] = vf[t] + g10 * dx + g11 * dv
+    return xs
