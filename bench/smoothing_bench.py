@@ -12,14 +12,21 @@ and turned into keypoints with the hand the tracker calibrated:
   (track/filter.py), and at strength 1.0;
 - Butterworth: 2nd order, zero phase (filtfilt), its cut-off the best of `BUTTER_SWEEP`;
 - One Euro (Casiez et al. 2012), run forward (causal), min cut-off and β the best of
-  `EURO_SWEEP` (both baselines tuned on these very takes: an optimistic comparison).
+  `EURO_SWEEP` (both baselines tuned on the tuning set, as the adaptive filter was).
 
 Per take: the mean keypoint error against the truth (mm), the worst frame (the largest
 per-frame mean keypoint error), the jitter (the mean absolute second difference of the
 keypoints over time, mm / frame²; the truth's own alongside: a fast motion has much) and the
 jitter of the error (keypoints − truth: the tracker's noise left). The targets: the adaptive
-filter lowers the mean error, halves the jitter and raises the fast take's worst frame by
-under 2 mm. A PNG plots one joint (the index fingertip's depth) raw / adaptive / truth.
+filter lowers the mean error, halves the jitter (read as the error's jitter: the noise halved
+while the motion is kept) and raises the fast takes' worst frame by
+under 2 mm. A PNG plots one joint (the index fingertip's depth on the first fast take) raw /
+adaptive / truth, and below its error raw / adaptive.
+
+Two sets: the tuning set (takes.py's motions, seed 0, the built-in and the 0.9x hand), on
+which the adaptive filter's constants and the baselines' settings were chosen, and a
+held-out set (`heldout_takes`: other seeds, sizes and digit lengths, eval_motions.py's
+motions, the left WebXR hand and varied hands in the plain scene), only reported.
 """
 from __future__ import annotations
 
@@ -94,22 +101,28 @@ HELDOUT_SCENE = (("pinch", "webxr:left", 100), ("count", "varied:11:right", 101)
                  ("spread", "varied:12:right", 102), ("pinch", "varied:13:left", 103),
                  ("count", "webxr:left", 104), ("spread", "varied:14:right", 105),
                  ("fast", "varied:11:right", 106))                   # motion, hand, seed
+# ... and in scenes with props, where the tracker loses frames now and then
+HELDOUT_PROPS = (("count", "webxr:left", "body", 110), ("spread", "varied:12:right", "object", 111),
+                 ("pinch", "varied:13:left", "desk_top", 112), ("fast", "webxr:left", "sleeve", 113))
 
 
-def heldout_takes(frames: int) -> list[tuple[str, Path]]:
-    """(label, take folder) of the held-out set, rendered once into build/bench/."""
+def heldout_takes(frames: int, props: bool = False) -> list[tuple[str, Path]]:
+    """(label, take folder) of the held-out set (`props`: its takes in scenes with props),
+    rendered once into build/bench/."""
     from bench.track_bench import ROOT, take_path
     from smd_handcap.eval.splits import TakeSpec
     from smd_handcap.synth.scene_takes import EVAL_TAKES_VERSION, write_eval_take
-    out = [(f"{m} s{sc:g} p{pe:g} seed{sd}", take_path(m, 320, 240, frames, sc, pe, sd))
-           for m, sc, pe, sd in HELDOUT_PLAIN]
+    out = [] if props else [(f"{m} s{sc:g} p{pe:g} seed{sd}", take_path(m, 320, 240, frames, sc, pe, sd))
+                            for m, sc, pe, sd in HELDOUT_PLAIN]
     assets = Path(__file__).resolve().parents[1] / "tests" / "assets" / "webxr-generic-hand"
-    for motion, hand, seed in HELDOUT_SCENE:
-        spec = TakeSpec("smoothing", "plain", hand, motion, seed, frames)
+    scenes = list(HELDOUT_PROPS) if props else [(m, h, "plain", s) for m, h, s in HELDOUT_SCENE]
+    for motion, hand, scene, seed in scenes:
+        spec = TakeSpec("smoothing", scene, hand, motion, seed, frames)
         path = ROOT / f"{spec.name}_v{EVAL_TAKES_VERSION}"
         if not (path / "gt.npz").exists():
             write_eval_take(path, spec, assets)
-        out.append((f"{motion} {hand.replace('varied:', 'shape ')} seed{seed}", path))
+        where = "" if scene == "plain" else f" {scene}"
+        out.append((f"{motion} {hand.replace('varied:', 'shape ')}{where} seed{seed}", path))
     return out
 
 
@@ -142,27 +155,34 @@ def track(path: Path):
     return model, params, lost
 
 
-def plot_png(path: Path, truth, raw, filt, title: str) -> None:
-    """A line plot (cv2, no plotting library): truth black, raw red, adaptive blue."""
+def _panel(img, top: int, series, label: str) -> None:
+    """Lines of (values m, BGR colour, width) into the 900x360 band of `img` at row `top`."""
     import cv2
     w, h, m = 900, 360, 40
-    img = np.full((h, w, 3), 255, np.uint8)
-    allv = np.concatenate([truth, raw, filt]) * 1000
+    allv = np.concatenate([v for v, _, _ in series]) * 1000
     lo, hi = float(allv.min()), float(allv.max())
     hi = hi if hi > lo else lo + 1
-
-    def pts(v):
+    cv2.rectangle(img, (m, top + m), (w - m, top + h - m), (200, 200, 200), 1)
+    for v, colour, width in series:
         x = m + np.arange(len(v)) * (w - 2 * m) / max(len(v) - 1, 1)
-        y = h - m - (v * 1000 - lo) / (hi - lo) * (h - 2 * m)
-        return np.stack([x, y], 1).astype(np.int32)
+        y = top + h - m - (v * 1000 - lo) / (hi - lo) * (h - 2 * m)
+        cv2.polylines(img, [np.stack([x, y], 1).astype(np.int32)], False, colour, width, cv2.LINE_AA)
+    cv2.putText(img, f"{label}, {lo:.1f}..{hi:.1f} mm", (m, top + h - 12), cv2.FONT_HERSHEY_SIMPLEX,
+                0.45, (60, 60, 60), 1, cv2.LINE_AA)
 
-    cv2.rectangle(img, (m, m), (w - m, h - m), (200, 200, 200), 1)
-    for v, colour in ((raw, (60, 60, 230)), (filt, (220, 120, 30)), (truth, (0, 0, 0))):
-        cv2.polylines(img, [pts(v)], False, colour, 2 if v is truth else 1, cv2.LINE_AA)
-    cv2.putText(img, title, (m, 25), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1, cv2.LINE_AA)
-    cv2.putText(img, "truth (black), raw (red), adaptive filter (blue); depth in mm, "
-                     f"{lo:.0f}..{hi:.0f}", (m, h - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
-                (60, 60, 60), 1, cv2.LINE_AA)
+
+def plot_png(path: Path, truth, raw, filt, title: str) -> None:
+    """Two panels (cv2, no plotting library): one coordinate of a joint, truth black, raw red,
+    adaptive blue; below, the error of raw and adaptive (the tracker's noise left)."""
+    import cv2
+    img = np.full((720, 900, 3), 255, np.uint8)
+    red, blue = (60, 60, 230), (220, 120, 30)
+    _panel(img, 0, [(raw, red, 1), (filt, blue, 1), (truth, (0, 0, 0), 2)],
+           "truth (black), raw (red), adaptive filter (blue)")
+    zero = np.zeros_like(truth)
+    _panel(img, 360, [(zero, (180, 180, 180), 1), (raw - truth, red, 1), (filt - truth, blue, 2)],
+           "error: raw (red), adaptive filter (blue)")
+    cv2.putText(img, title, (40, 25), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1, cv2.LINE_AA)
     path.parent.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(path), img)
 
@@ -174,7 +194,8 @@ def load(takes) -> list:
         model, params, lost = track(path)
         with np.load(path / "gt.npz") as z:
             gt = z["keypoints"][:len(params)]
-        out.append((name, model, params, lost, gt))
+        out.append((f"{name} ({int(lost.sum())} lost)" if lost.any() else name, model, params,
+                    lost, gt))
     return out
 
 
@@ -240,6 +261,8 @@ def main(argv=None) -> int:
     results = table("tuning set", tuning, butter_hz, euro)
     if not args.no_heldout:
         table("held-out set", load(heldout_takes(args.frames)), butter_hz, euro)
+        table("held-out set, scenes with props (frames lost)",
+              load(heldout_takes(args.frames, props=True)), butter_hz, euro)
     fast = [r for r in results if r[0].startswith("fast")]
     if fast:
         name, s_, gt = fast[0]

@@ -12,8 +12,11 @@ Two ways (rig_control.resolve_mode):
 - RETARGET: `model` is the performer's hand; joint rotations go bone to bone onto the
   mapped bones (Rigify: its FK controls), the character keeps its proportions (no location
   or scale keys on fingers), the wrist is relative to the forearm (`wrist='RELATIVE'`), in
-  world space (`'WORLD'`: the palm's location too when it has no parent) or left alone
-  (`'NONE'`, fingers only). The action goes on its own NLA track when the rig already has
+  world space (`'WORLD'`: the palm's location too when it has no parent), in the space of a
+  named bone or object (`'REFERENCE'` with `wrist_reference`: the chest, a prop; the wrist
+  follows the take as seen from it and moves with it) or left alone (`'NONE'`, fingers
+  only). In world and reference space the palm's parent is read as evaluated on each frame
+  (an animated forearm is allowed for). The action goes on its own NLA track when the rig already has
   an action (the body's animation keeps playing).
 
 Keys: each bone's own rotation mode (Euler curves continuous by Blender's Euler filter),
@@ -103,11 +106,13 @@ def rig_pose_matrices(armature_obj, model, params: np.ndarray, camera_world=None
 
 def rig_channels(armature_obj, model, params, *, mode: str = "MODEL", mapping=None,
                  camera_world=None, rig_scale=1.0, hand_scale=None, wrist: str = "AUTO",
-                 reference: int = 0) -> dict:
+                 reference: int = 0, parent_pose=None, reference_world=None) -> dict:
     """{rig bone: {channel data path suffix: (F,k)}} putting the rig in the pose `params`,
     in each bone's rotation mode; MODEL: location, rotation and scale of every mapped and
     following bone; RETARGET: rotations of the mapped bones (`mapping` model -> rig bone),
-    the palm's per `wrist`."""
+    the palm's per `wrist`. `parent_pose` (F,4,4): the palm's parent's evaluated pose
+    (armature space; default its rest chain); `reference_world` (F,4,4): the wrist
+    reference's world matrices for 'REFERENCE' (default: held still, i.e. as 'WORLD')."""
     params = np.atleast_2d(np.asarray(params, float))
     if params.shape[1] != dofs.N_PARAMS:
         raise ValueError(f"params must be (F, {dofs.N_PARAMS}), got {params.shape}")
@@ -138,14 +143,73 @@ def rig_channels(armature_obj, model, params, *, mode: str = "MODEL", mapping=No
         m[:, :3, :3] = rot
         out[palm] = chan.channels_from_basis(m, skel.rotation_mode.get(palm, "QUATERNION"),
                                              parts=("rotation",))
-    elif wrist == "WORLD":
-        target = retarget.palm_pose_world(model, params, mapping, rest, heads,
-                                          _matrix(armature_obj.matrix_world), _camera(camera_world))
-        b = chan.basis_from_targets(skel, {palm: target})[palm]
+    elif wrist in ("WORLD", "REFERENCE"):
+        world = _matrix(armature_obj.matrix_world)
+        target = retarget.palm_pose_world(model, params, mapping, rest, heads, world,
+                                          _camera(camera_world))
+        if wrist == "REFERENCE" and reference_world is not None:
+            target = retarget.follow_reference(target, reference_world, world)
+        parent = skel.parents.get(palm)
+        given = {palm: target}
+        if parent is not None and parent_pose is not None:
+            given[parent] = np.broadcast_to(np.asarray(parent_pose, float), (len(params), 4, 4))
+        b = chan.basis_from_targets(skel, given)[palm]
         parts = ("rotation",) if skel.parents.get(palm) else ("location", "rotation")
         out[palm] = chan.channels_from_basis(b, skel.rotation_mode.get(palm, "QUATERNION"),
                                              parts=parts)
     return out
+
+
+def wrist_spaces(armature_obj, palm: str, frames, wrist: str, reference: str = ""):
+    """(parent_pose (F,4,4) armature space or None, reference_world (F,4,4) or None) for
+    `rig_channels`: the palm's parent as evaluated on each scene frame of `frames` and, for
+    'REFERENCE', the world matrix of the bone (of this armature) or object named
+    `reference`. Steps the scene's frames (and puts the frame back) only when something can
+    move. BakeError when the reference does not exist or is inside the hand."""
+    if wrist not in ("WORLD", "REFERENCE"):
+        return None, None
+    bones = armature_obj.pose.bones
+    ref_bone = ref_obj = None
+    if wrist == "REFERENCE":
+        reference = (reference or "").strip()
+        if not reference:
+            raise BakeError("wrist space 'reference': name the bone or object it is relative to")
+        if reference in bones:
+            ref_bone = bones[reference]
+            hand = bones[palm]
+            if ref_bone == hand or hand in ref_bone.parent_recursive:
+                raise BakeError(f"wrist reference bone {reference!r} is the hand or inside it: "
+                                "choose a bone above the wrist (the chest, the forearm)")
+        else:
+            ref_obj = bpy.data.objects.get(reference)
+            if ref_obj is None:
+                raise BakeError(f"wrist reference {reference!r}: no bone of that name in "
+                                f"{armature_obj.name!r} and no object of that name")
+    parent = bones[palm].parent
+    ad = armature_obj.animation_data
+    still = (ref_bone is None and ref_obj is None
+             and (ad is None or (ad.action is None and not len(ad.nla_tracks))))
+    scene = bpy.context.scene
+    here = (scene.frame_current, scene.frame_subframe)
+    steps = [None] if still else list(np.asarray(frames, float).ravel())
+    par, ref = [], []
+    try:
+        for f in steps:
+            if f is not None:
+                whole = int(np.floor(f))
+                scene.frame_set(whole, subframe=float(f - whole))
+            if parent is not None:
+                par.append(_matrix(parent.matrix))
+            if ref_bone is not None:
+                ref.append(_matrix(armature_obj.matrix_world) @ _matrix(ref_bone.matrix))
+            elif ref_obj is not None:
+                ref.append(_matrix(ref_obj.matrix_world))
+    finally:
+        if not still:
+            scene.frame_set(here[0], subframe=here[1])
+    n = len(np.asarray(frames).ravel())
+    par_m = np.broadcast_to(np.array(par), (n, 4, 4)) if par else None
+    return par_m, (np.array(ref) if ref else None)
 
 
 def resolve_wrist(armature_obj, palm: str, wrist: str) -> str:
@@ -254,15 +318,16 @@ def bake_action(armature_obj, model, params, frames, name: str, *, camera_world=
                 strength: float = 1.0, smoothing: str = "ADAPTIVE",
                 nla: bool | None = False, nla_name: str | None = None,
                 assign: bool = True, mode: str = "MODEL", mapping: dict | None = None,
-                wrist: str = "AUTO", tolerance_mm: float = 0.0, notes: list | None = None):
+                wrist: str = "AUTO", wrist_reference: str = "", tolerance_mm: float = 0.0,
+                notes: list | None = None):
     """Write a NEW action keying the rig to `params (F,26)` at scene `frames (F,)`.
 
     Returns the action (its name is `name`, made unique by Blender if taken). With `assign`
     the action and its slot become the rig's active action (a replaced action keeps a fake
     user); with `nla` (None: when the rig already has an action, so the body keeps it) the
     action is put on a new NLA track/strip named `nla_name` instead. `mode`/`mapping`/
-    `wrist`: see the module doc; `tolerance_mm` > 0 reduces the keys; `notes` collects
-    what the user should know."""
+    `wrist` (and `wrist_reference`, the bone or object for 'REFERENCE'): see the module doc;
+    `tolerance_mm` > 0 reduces the keys; `notes` collects what the user should know."""
     params = np.atleast_2d(np.asarray(params, float))
     frames = np.asarray(frames, float).ravel()
     if len(frames) != len(params):
@@ -276,9 +341,14 @@ def bake_action(armature_obj, model, params, frames, name: str, *, camera_world=
         render = bpy.context.scene.render
         params, _ = smooth_params(params, lost, strength, fps=render.fps / render.fps_base,
                                   method=smoothing)
+    parent_pose = reference_world = None
+    if mode == "RETARGET":
+        wrist = resolve_wrist(armature_obj, mapping["palm"], wrist)
+        parent_pose, reference_world = wrist_spaces(armature_obj, mapping["palm"], frames, wrist,
+                                                    wrist_reference)
     keyed = rig_channels(armature_obj, model, params, mode=mode, mapping=mapping,
                          camera_world=camera_world, rig_scale=rig_scale, hand_scale=hand_scale,
-                         wrist=wrist)
+                         wrist=wrist, parent_pose=parent_pose, reference_world=reference_world)
     rig_control.check_driven(armature_obj, list(keyed))
     if mapping is None:
         mapping = {m: (model.source_bones or {}).get(m, m) for m in model.bone_names}
@@ -387,8 +457,8 @@ def check_side(res: dict, rig_side: str | None, rig_name: str, take_side: str | 
 
 def bake_result(context, arm, res: dict, *, name: str | None = None, smooth: bool = True,
                 strength: float = 0.5, nla: bool | None = None, mode: str | None = None,
-                wrist: str = "AUTO", tolerance_mm: float = 0.0, notes: list | None = None,
-                smoothing: str = "ADAPTIVE"):
+                wrist: str = "AUTO", wrist_reference: str = "", tolerance_mm: float = 0.0,
+                notes: list | None = None, smoothing: str = "ADAPTIVE"):
     """Bake a stored or loaded result onto `arm` the way the rig is used; returns the action."""
     from ..smd_handcap.io.result_record import take_side
     from .solve import rig_use
@@ -410,11 +480,17 @@ def bake_result(context, arm, res: dict, *, name: str | None = None, smooth: boo
                        nla=bool(nla) if mode == "MODEL" else nla,
                        nla_name=take_name, mode=mode,
                        mapping=mapping if mode == "RETARGET" else None, wrist=wrist,
-                       tolerance_mm=tolerance_mm, notes=notes)
+                       wrist_reference=wrist_reference, tolerance_mm=tolerance_mm, notes=notes)
 
 
 def _retarget_side(arm, mapping, model):
     return rig_control.stored_side(arm) or rig_control.rig_side_from_names(mapping) or model.side
+
+
+def wrist_items():
+    """The bake's wrist choices: the rig's setting, or one of the rig's own (rig.py)."""
+    from .rig import WRISTS
+    return [("RIG", "As the Rig", "The rig's Wrist setting")] + list(WRISTS)
 
 
 class SMDHAND_OT_bake(bpy.types.Operator):
@@ -431,12 +507,20 @@ class SMDHAND_OT_bake(bpy.types.Operator):
                       description="Put the action on a new NLA strip named after the take")
     smoothing: EnumProperty(
         name="Filter", default='ADAPTIVE',
-        items=(('ADAPTIVE', "Adaptive", "The paper's adaptive linear filter (keeps fast motion)"),
-               ('BUTTERWORTH', "Low-pass", "Zero-phase Butterworth at 6 Hz: measured smoother "
-                                           "and closer to the truth on the benchmark takes")))
+        items=(('ADAPTIVE', "Adaptive", "The paper's adaptive linear filter: each parameter's band "
+                                        "estimated from the take, fast motion kept (measured "
+                                        "closest to the truth)"),
+               ('BUTTERWORTH', "Low-pass", "Zero-phase Butterworth at 6 Hz on every parameter, "
+                                           "blended with the raw motion by the strength")))
     tolerance_mm: FloatProperty(name="Key Tolerance (mm)", default=0.5, min=0.0, soft_max=5.0,
                                 description="Keep only the keys needed to stay within this "
                                             "distance at the fingertips (0: every frame)")
+    wrist: EnumProperty(name="Wrist", default="RIG", items=wrist_items(),
+                        description="Retarget: the wrist's space for this bake (default: the "
+                                    "rig's setting)")
+    wrist_reference: StringProperty(name="Wrist Reference", default="",
+                                    description="For Reference: the bone of the rig or the object "
+                                                "the wrist is relative to (default: the rig's)")
 
     @classmethod
     def poll(cls, context):
@@ -474,8 +558,12 @@ class SMDHAND_OT_bake(bpy.types.Operator):
                                  smooth=self.smooth,
                                  strength=prefs.filter_strength if prefs else 0.5,
                                  nla=True if self.nla else None,
-                                 wrist=arm.smd_handcap_rig.wrist, tolerance_mm=self.tolerance_mm,
-                                 notes=notes, smoothing=self.smoothing)
+                                 wrist=(arm.smd_handcap_rig.wrist if self.wrist == "RIG"
+                                        else self.wrist),
+                                 wrist_reference=(self.wrist_reference
+                                                  or arm.smd_handcap_rig.wrist_reference),
+                                 tolerance_mm=self.tolerance_mm, notes=notes,
+                                 smoothing=self.smoothing)
         except (ValueError, KeyError) as exc:
             self.report({'ERROR'}, str(exc.args[0]) if isinstance(exc, KeyError) and exc.args
                         else str(exc))

@@ -6,7 +6,7 @@ and export.
     .venv/bin/python -m smd_handcap bake T1 T2 --result R1.npz --result R2.npz --export "{take}.fbx"
 
 The rig is used the way it asks (rig_control.resolve_mode; --mode to choose): a lone hand
-rig is the model, a character or a Rigify rig is retargeted (--wrist, --fingers-only,
+rig is the model, a character or a Rigify rig is retargeted (--wrist-space, --fingers-only,
 --performer HAND.npz). `run(argv, prog)` is shared by the `-c` command (cli.py) and the
 bpy-wheel path (smd_handcap/bpy_bridge.py). Exit codes: 0 done, 1 failed (one line on
 stderr saying why: also more than --max-lost % of a take's frames lost, an output that
@@ -69,6 +69,11 @@ def make_parser(prog: str) -> argparse.ArgumentParser:
     p.add_argument("--wrist", choices=("auto", "relative", "world", "none"), default="auto",
                    help="retarget: the wrist relative to the forearm, in world space, or not "
                         "keyed (auto: relative when the hand has a parent bone)")
+    p.add_argument("--wrist-space", metavar="SPACE",
+                   help="retarget: the wrist's space: parent (relative to the hand's parent "
+                        "bone, the forearm), world, fingers-only (not keyed), auto, or the name "
+                        "of a bone of the rig or of an object (the chest, a prop): the wrist "
+                        "follows the take as seen from it and moves with it (overrides --wrist)")
     p.add_argument("--fingers-only", action="store_true", help="retarget the fingers only (= --wrist none)")
     p.add_argument("--performer", metavar="HAND.npz",
                    help="retarget: track with this saved hand (track --save-hand) instead of "
@@ -179,13 +184,29 @@ def _pick_rig(context, name: str | None):
                    f"choose one with --rig-object")
 
 
+_SPACES = {"auto": "AUTO", "parent": "RELATIVE", "relative": "RELATIVE", "world": "WORLD",
+           "fingers-only": "NONE", "none": "NONE"}
+
+
+def wrist_space(args) -> tuple[str, str]:
+    """(rig wrist mode, reference name) from --fingers-only, --wrist-space and --wrist."""
+    if args.fingers_only:
+        return "NONE", ""
+    space = args.wrist_space
+    if space is None:
+        return args.wrist.upper(), ""
+    if space.lower() in _SPACES:
+        return _SPACES[space.lower()], ""
+    return "REFERENCE", space
+
+
 def _use_rig(context, arm, args) -> str:
     """Choose `arm` as the scene's rig with the mode, wrist and performer asked; returns the
     resolved mode ('MODEL' or 'RETARGET')."""
     from . import rig, rig_control, rig_read
     props = arm.smd_handcap_rig
     props.mode = args.mode.upper()
-    props.wrist = "NONE" if args.fingers_only else args.wrist.upper()
+    props.wrist, props.wrist_reference = wrist_space(args)
     if args.performer:
         props.performer = str(Path(args.performer).resolve())
     try:
@@ -400,7 +421,9 @@ def _bake_take(context, args, arm, result, take_dir, notes):
     try:
         action = bake_result(context, arm, result, name=args.action or take_name(take_dir),
                              smooth=smooth, strength=prefs.filter_strength if prefs is not None else 0.5,
-                             wrist=arm.smd_handcap_rig.wrist, tolerance_mm=args.tolerance,
+                             wrist=arm.smd_handcap_rig.wrist,
+                             wrist_reference=arm.smd_handcap_rig.wrist_reference,
+                             tolerance_mm=args.tolerance,
                              notes=notes,
                              smoothing="BUTTERWORTH" if args.filter == "lowpass" else "ADAPTIVE")
     except ValueError as exc:

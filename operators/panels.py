@@ -115,6 +115,12 @@ class SMDHAND_PT_bake(_Base, bpy.types.Panel):
             row.active = prefs.use_filter
             row.prop(prefs, "filter_strength")
         layout.prop(context.scene.smd_handcap, "use_nla")
+        rig = getattr(context.scene, "smd_handcap_rig", None)
+        if rig is not None and rig.smd_handcap_rig.mode != "MODEL":
+            props = rig.smd_handcap_rig
+            layout.prop(props, "wrist")              # the wrist's space for the bake
+            if props.wrist == "REFERENCE":
+                layout.prop(props, "wrist_reference")
         layout.operator("smd_handcap.bake", icon='ACTION')
 
 

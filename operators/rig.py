@@ -37,10 +37,14 @@ _MODES = [("AUTO", "Auto", "Follow the rig: a control rig or a hand inside a cha
           ("MODEL", "Rig Is the Model", "Track with this rig's own skinned mesh and bake exactly"),
           ("RETARGET", "Retarget", "Track with the performer's hand (built-in, calibrated) and "
                                    "retarget the joint rotations onto this rig")]
-_WRISTS = [("AUTO", "Auto", "Relative to the forearm when the hand has a parent bone, else world"),
-           ("RELATIVE", "Relative to Forearm", "The take's wrist motion since its first frame"),
-           ("WORLD", "World", "The wrist's orientation as seen by the camera"),
-           ("NONE", "Fingers Only", "Leave the wrist alone")]
+WRISTS = [("AUTO", "Auto", "Relative to the forearm when the hand has a parent bone, else world"),
+          ("RELATIVE", "Relative to Parent", "The take's wrist motion since its first frame, "
+                                             "relative to the hand's parent bone (the forearm)"),
+          ("WORLD", "World", "The wrist's orientation as seen by the camera"),
+          ("REFERENCE", "Reference", "In the space of a chosen bone or object (the chest, a "
+                                     "prop): the wrist follows the take as seen from it and "
+                                     "moves with it"),
+          ("NONE", "Fingers Only", "Leave the wrist alone")]
 
 
 class SMDHAND_PG_rig(bpy.types.PropertyGroup):
@@ -50,8 +54,11 @@ class SMDHAND_PG_rig(bpy.types.PropertyGroup):
                           description="The hand's skinned mesh (empty: every mesh the armature deforms)")
     mode: EnumProperty(name="Use", items=_MODES, default="AUTO",
                        description="How the rig is used: as the tracker's model, or retargeted")
-    wrist: EnumProperty(name="Wrist", items=_WRISTS, default="AUTO",
+    wrist: EnumProperty(name="Wrist", items=WRISTS, default="AUTO",
                         description="What the retarget does with the wrist")
+    wrist_reference: StringProperty(name="Wrist Reference", default="",
+                                    description="For Reference: a bone of this rig or an object "
+                                                "the wrist is relative to (e.g. the chest)")
     performer: StringProperty(name="Performer Hand", subtype="FILE_PATH", default="",
                               description="A saved hand (.npz, track --save-hand) to track with "
                                           "when retargeting (empty: the built-in hand, calibrated)")
@@ -237,6 +244,8 @@ def draw_mapping(layout, context) -> None:
     col.prop(props, "mode")
     if props.mode != "MODEL":
         col.prop(props, "wrist")
+        if props.wrist == "REFERENCE":
+            col.prop(props, "wrist_reference")
         col.prop(props, "performer")
     col.prop(props, "mesh")
     row = layout.row(align=True)

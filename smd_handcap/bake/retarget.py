@@ -20,9 +20,11 @@ With the palm held at its rest pose, a finger bone's rig orientation is
 (O_b, P: the model bone's and palm's posed rotations; M: model rest; Aim_r: the smallest
 rotation turning the rig bone's rest +y onto Q · M_b's +y): the rig bone points the way the
 performer's does, relative to the palm. The palm's own rotation is either relative to the
-forearm (the take's motion since its first frame, in the palm's frame: `wrist_relative`),
-in world space (`wrist_world`, with location for a palm without a parent), or not keyed
-(fingers only).
+forearm (the take's motion since its first frame, in the palm's frame:
+`palm_rotation_relative`), in world space (`palm_pose_world`, with location for a palm
+without a parent), in a chosen reference's space (a bone or an object, e.g. the chest or a
+prop: `follow_reference`, the world pose carried along as the reference moves from its
+pose on the first frame), or not keyed (fingers only).
 """
 from __future__ import annotations
 
@@ -31,7 +33,7 @@ import numpy as np
 from ..model import dofs, kinematics
 from ..model.hand_model import keypoints_from_bones
 
-WRIST_MODES = ("RELATIVE", "WORLD", "NONE")
+WRIST_MODES = ("RELATIVE", "WORLD", "REFERENCE", "NONE")
 
 
 def hand_frame(wrist, index_base, middle_base, little_base) -> np.ndarray:
@@ -162,3 +164,15 @@ def palm_pose_world(model, params, mapping: dict, rig_rest: dict, rig_heads: dic
     out[:, :3, :3] = rot @ corr[None]
     out[:, :3, 3] = world[:, :3, 3]
     return out
+
+
+def follow_reference(target: np.ndarray, reference_world: np.ndarray,
+                     armature_world) -> np.ndarray:
+    """(F,4,4) armature-space poses: `target` (F,4,4, armature space, as `palm_pose_world`)
+    carried along by a reference whose world matrices per frame are `reference_world`
+    (F,4,4): A⁻¹ · R_t · R_0⁻¹ · A · target_t. So the wrist follows the take as seen from the
+    reference (the camera rides with it from the first frame) and moves with it."""
+    a = np.asarray(armature_world, float)
+    r = np.asarray(reference_world, float)
+    carry = np.linalg.inv(a)[None] @ r @ np.linalg.inv(r[0])[None] @ a[None]
+    return carry @ np.asarray(target, float)

@@ -3,9 +3,9 @@ smoothing bench (bench/smoothing_bench.py): a zero-phase Butterworth low-pass an
 Euro filter, on (F,26) parameter tracks. Lost frames are filled by interpolation and the
 palm's Euler angles unwrapped first; the output is clipped to the joint limits.
 
-Measured by the bench (8 tracked takes with ground truth): Butterworth at 6 Hz lowered the
-mean keypoint error and cut the jitter of the error to a third (its table: python -m
-bench.smoothing_bench); the adaptive filter at the bake's default strength did not.
+Measured by the bench (python -m bench.smoothing_bench; docs/method.md "Smoothing"): on its
+tuning and held-out sets Butterworth at 6 Hz lowers the mean keypoint error and cuts the
+jitter of the error to a third or less; the adaptive filter lowers both further.
 """
 from __future__ import annotations
 

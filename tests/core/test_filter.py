@@ -284,3 +284,53 @@ def test_filter_quaternions_sign_continuity():
     np.testing.assert_allclose(q_out, q * s[None, :, None], atol=1e-12)
     # a single frame passes through
     np.testing.assert_array_equal(filter_quaternions(q_in[:1]), q_in[:1])
+
+
+# --- the rule's properties on known signals ------------------------------------------------
+
+def test_bake_default_halves_the_noise_and_keeps_slow_motion():
+    # white noise on slow motion: its std halved on average (the kept ~4 Hz band bounds
+    # it), its jitter (mean |second difference|, what the bench's target is on) cut 3x on
+    # every parameter
+    T = smooth_truth(seed=5)
+    X = noisy(T, seed=6)
+    Y = adaptive_filter(X, strength=0.5)
+    factor = np.std(X - T, axis=0) / np.std(Y - T, axis=0)
+    assert factor.mean() >= 2.0 and factor.min() >= 1.7, factor
+    jitter = np.abs(np.diff(X - T, 2, axis=0)).mean(0) / np.abs(np.diff(Y - T, 2, axis=0)).mean(0)
+    assert jitter.min() >= 3.0, jitter
+
+
+def test_linear_ramp_is_reproduced_also_at_the_ends_and_across_a_gap():
+    t = np.arange(60, dtype=float)
+    P = np.zeros((60, 26))
+    P[:, 2] = 0.4 + 0.002 * t
+    P[:, 3] = -1.0 + 0.05 * t
+    P[:, TAP_JOINT] = 0.1 + 0.01 * t
+    lost = np.zeros(60, bool)
+    lost[20:26] = True
+    X = P.copy()
+    X[lost] = 5.0
+    np.testing.assert_allclose(adaptive_filter(X, lost), P, atol=1e-6)
+
+
+def test_zero_phase_reading_backwards_gives_the_same_track():
+    T = smooth_truth(seed=8, n=120)
+    X = noisy(T, seed=9)
+    np.testing.assert_allclose(adaptive_filter(X[::-1])[::-1], adaptive_filter(X), atol=1e-6)
+
+
+def test_a_fast_step_is_kept_where_a_fixed_strong_low_pass_would_round_it():
+    # the finger snaps 0 -> 1 rad in two frames and stays: within 0.15 rad of the truth two
+    # frames either side of the step, noise on the plateaus still reduced
+    n = 120
+    x = np.where(np.arange(n) < 60, 0.0, 1.0)
+    x[59:61] = [0.33, 0.67]
+    P = np.zeros((n, 26))
+    P[:, 2] = 0.5
+    P[:, TAP_JOINT] = 0.1 + x
+    X = noisy(P, seed=10)
+    y = adaptive_filter(X, strength=0.5)[:, TAP_JOINT]
+    assert np.abs(y[[57, 62]] - P[[57, 62], TAP_JOINT]).max() < 0.15
+    flat = np.r_[5:50, 70:115]
+    assert np.std(y[flat] - P[flat, TAP_JOINT]) < 0.75 * np.std(X[flat, TAP_JOINT] - P[flat, TAP_JOINT])

@@ -51,7 +51,7 @@ def test_plot_is_written(tmp_path):
     x = np.sin(np.linspace(0, 6, 50))
     sb.plot_png(tmp_path / "p.png", x, x + 0.01, x, "test")
     img = cv2.imread(str(tmp_path / "p.png"))
-    assert img is not None and img.shape == (360, 900, 3) and (img < 128).any()
+    assert img is not None and img.shape == (720, 900, 3) and (img < 128).any()
 
 
 def test_the_bakes_lowpass_option_is_the_benchs_butterworth():
