@@ -87,8 +87,8 @@ def make_parser(prog: str) -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="replace outputs that already exist")
     p.add_argument("--no-smooth", action="store_true", help="bake the raw motion, unfiltered")
     p.add_argument("--filter", choices=("adaptive", "lowpass"), default="adaptive",
-                   help="smoothing: the paper's adaptive filter (default) or a zero-phase 6 Hz "
-                        "low-pass (smoother and closer to the truth in bench.smoothing_bench)")
+                   help="smoothing: the paper's adaptive filter (default; closest to the truth "
+                        "in bench.smoothing_bench) or a zero-phase 6 Hz low-pass on every parameter")
     p.add_argument("--action", metavar="NAME", help="name of the baked action (default: the take's)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     from ..smd_handcap.io.formats.commands import add_take_arguments
