@@ -15,8 +15,8 @@ Rule (`adaptive_filter`)
 
     1. a pilot smooth at a fixed ratio `PILOT_RATIO` (about 6 Hz at 30 fps);
     2. the noise variance r: the mean square of the data minus the pilot; the motion's
-       q = 1.5·mean((Δ²pilot)²) (for white acceleration of density q, Δ²x has variance
-       ⅔·q);
+       q = 1.5·mean((Δ²pilot)²) over runs of three good frames (for white acceleration
+       of density q, Δ²x has variance ⅔·q);
     3. ρ = max(q / (r · `K_DEFAULT`), `MIN_RATIO`) / (strength / 0.5)²: at the bake's
        default strength 0.5 at least `MIN_RATIO` (a band of about 4 Hz is always kept),
        stronger smoothing for a larger strength.
@@ -78,7 +78,8 @@ def smoothing_ratio(x: np.ndarray, good: np.ndarray, *, strength: float = 0.5,
     res = np.where(good, x - pilot, 0.0)
     r = (res ** 2).sum(axis=0) / np.maximum(good.sum(axis=0), 1)
     d2 = np.diff(pilot, 2, axis=0)
-    q = 1.5 * (d2 ** 2).mean(axis=0) if len(x) > 2 else np.zeros(x.shape[1])
+    ok = good[:-2] & good[1:-1] & good[2:]          # a bridged gap is not the motion's
+    q = 1.5 * (d2 ** 2 * ok).sum(axis=0) / np.maximum(ok.sum(axis=0), 1)
     with np.errstate(divide="ignore", invalid="ignore"):
         rho = np.where(r > 0, q / (r * K_DEFAULT), _MAX_RATIO)
     rho = np.clip(rho, MIN_RATIO * per_frame, _MAX_RATIO)

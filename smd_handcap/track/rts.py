@@ -18,8 +18,9 @@ _DIFFUSE = 1e8      # the first state's variance: no prior on where the take sta
 
 def cv_smooth(y: np.ndarray, good: np.ndarray, ratio: np.ndarray) -> np.ndarray:
     """Smoothed positions (F,P) of y (F,P); frames where `good` (F,P) is False are not used
-    as data (the model bridges them); ratio (P,) or (F,P): process / measurement noise
-    variance, per frame (larger follows the data more closely)."""
+    as data (the model bridges them; before a column's first good value it is held at its
+    first estimate); ratio (P,) or (F,P): process / measurement noise variance, per frame
+    (larger follows the data more closely)."""
     y = np.asarray(y, float)
     F, P = y.shape
     g = np.asarray(good, bool)
@@ -29,12 +30,18 @@ def cv_smooth(y: np.ndarray, good: np.ndarray, ratio: np.ndarray) -> np.ndarray:
     xf, vf = np.zeros((F, P)), np.zeros((F, P))
     af, bf, cf = np.zeros((F, P)), np.zeros((F, P)), np.zeros((F, P))
     ap, bp, cp = np.zeros((F, P)), np.zeros((F, P)), np.zeros((F, P))
-    x, v = yv[0].copy(), np.zeros(P)
+    x, v = np.zeros(P), np.zeros(P)
     a, b, c = np.full(P, _DIFFUSE), np.zeros(P), np.full(P, _DIFFUSE)
+    seen = np.zeros(P, bool)
     for t in range(F):
         if t:
             x = x + v
             a, b, c = (a + 2 * b + c + q[t] / 3, b + c + q[t] / 2, c + q[t])
+            # no data yet: stay diffuse (a grown diffuse prior loses the velocity's variance
+            # to cancellation at the first measurement)
+            x, v = np.where(seen, x, 0.0), np.where(seen, v, 0.0)
+            a, b, c = (np.where(seen, a, _DIFFUSE), np.where(seen, b, 0.0),
+                       np.where(seen, c, _DIFFUSE))
         ap[t], bp[t], cp[t] = a, b, c
         k = np.where(g[t], 1.0 / (a + 1.0), 0.0)          # measurement variance 1
         ka, kb = k * a, k * b
@@ -42,6 +49,7 @@ def cv_smooth(y: np.ndarray, good: np.ndarray, ratio: np.ndarray) -> np.ndarray:
         x, v = x + ka * innov, v + kb * innov
         a, b, c = a - ka * a, b - ka * b, c - kb * b
         xf[t], vf[t], af[t], bf[t], cf[t] = x, v, a, b, c
+        seen |= g[t]
     # backward pass: gain G = P_t Aᵀ P⁻_{t+1}⁻¹, A = [[1, 1], [0, 1]]
     xs, vs = xf.copy(), vf.copy()
     for t in range(F - 2, -1, -1):
@@ -53,4 +61,7 @@ def cv_smooth(y: np.ndarray, good: np.ndarray, ratio: np.ndarray) -> np.ndarray:
         dx, dv = xs[t + 1] - (xf[t] + vf[t]), vs[t + 1] - vf[t]
         xs[t] = xf[t] + g00 * dx + g01 * dv
         vs[t] = vf[t] + g10 * dx + g11 * dv
-    return xs
+    # before a column's first good value nothing is estimated: held at its first estimate
+    first = np.where(g.any(axis=0), np.argmax(g, axis=0), 0)
+    before = np.arange(F)[:, None] < first[None, :]
+    return np.where(before, xs[first, np.arange(P)][None, :], xs)

@@ -334,3 +334,13 @@ def test_a_fast_step_is_kept_where_a_fixed_strong_low_pass_would_round_it():
     assert np.abs(y[[57, 62]] - P[[57, 62], TAP_JOINT]).max() < 0.15
     flat = np.r_[5:50, 70:115]
     assert np.std(y[flat] - P[flat, TAP_JOINT]) < 0.75 * np.std(X[flat, TAP_JOINT] - P[flat, TAP_JOINT])
+
+
+def test_a_take_that_starts_and_ends_lost_is_filtered_as_its_found_part():
+    T = smooth_truth(seed=12, n=400)
+    X = noisy(T, seed=13)
+    lost = np.zeros(400, bool)
+    lost[:150] = lost[-100:] = True
+    Y = adaptive_filter(X, lost, strength=0.5)
+    np.testing.assert_allclose(Y[150:300], adaptive_filter(X[150:300], strength=0.5), atol=1e-9)
+    np.testing.assert_allclose(Y[:150], np.repeat(Y[150:151], 150, axis=0))
