@@ -185,3 +185,27 @@ def test_left_take_on_the_right_builtin_hand_fails_before_solving(ext, tmp_path,
     # the Solve operator says the same, without solving
     with pytest.raises(RuntimeError, match="shows a left hand"):
         bpy.ops.smd_handcap.solve()
+
+
+def test_wrist_space_on_the_command_line_names_a_missing_reference(ext, scene, take_and_result,
+                                                                   tmp_path, capsys):
+    import bpy
+
+    from tests.blender import rig_support
+    take, res = take_and_result
+    arm, names = rig_support.mixamo_body("right")
+    rig = tmp_path / "body.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(rig), copy=True)
+    out = tmp_path / "body_out.blend"
+    base = [take, "--rig", rig, "--result", res, "--save", out, "--no-smooth"]
+    assert _run(ext, base + ["--wrist-space", "mixamorig:Chest"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "wrist reference 'mixamorig:Chest'" in err[0], err
+    assert not out.exists()
+    assert _run(ext, base + ["--wrist-space", "mixamorig:Spine"]) == 0
+    arm = bpy.context.scene.smd_handcap_rig
+    props = arm.smd_handcap_rig
+    assert (props.wrist, props.wrist_reference) == ("REFERENCE", "mixamorig:Spine")
+    action = arm.animation_data.action or arm.animation_data.nla_tracks[-1].strips[0].action
+    paths = {fc.data_path for fc in action.layers[0].strips[0].channelbag(action.slots[0]).fcurves}
+    assert f'pose.bones["{names["palm"]}"].rotation_quaternion' in paths

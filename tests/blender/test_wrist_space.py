@@ -210,3 +210,31 @@ def test_the_command_lines_wrist_space(ext):
     assert space("--wrist-space", "mixamorig:Spine") == ("REFERENCE", "mixamorig:Spine")
     assert space("--wrist", "world") == ("WORLD", "")
     assert space("--fingers-only", "--wrist-space", "world") == ("NONE", "")
+
+
+def test_the_bake_operator_takes_the_wrist_space_for_this_bake(ext, scene):
+    import bpy
+    solve = import_module(ext.__name__ + ".operators.solve")
+    from smd_handcap.model import kinematics
+    from smd_handcap.model.default_hand import default_hand
+    arm, names = _body(ext)
+    arm.smd_handcap_rig.mode = "RETARGET"
+    arm.smd_handcap_rig.wrist = "NONE"                  # the rig's own setting: fingers only
+    scene.smd_handcap_rig = arm
+    params = _motion()
+    kp = kinematics.keypoints(default_hand("right"), params)
+    solve.store_result(arm, "/takes/grasp", np.arange(1, FRAMES + 1), params, kp,
+                       np.zeros(FRAMES), np.ones(FRAMES), [0.1] * FRAMES, _CAM, side="right",
+                       mode="RETARGET", model="builtin")
+    with pytest.raises(RuntimeError, match=r"wrist reference 'Nope'"):
+        bpy.ops.smd_handcap.bake(smooth=False, wrist="REFERENCE", wrist_reference="Nope")
+    assert bpy.ops.smd_handcap.bake(smooth=False, wrist="REFERENCE",
+                                    wrist_reference=_CHEST) == {"FINISHED"}
+    strip = arm.animation_data.nla_tracks[-1].strips[0]
+    assert strip.action.name == "grasp"
+    ref = _world(scene, arm, bone=_CHEST)
+    carry = ref[:, :3, :3] @ np.linalg.inv(ref[0, :3, :3])[None]
+    model = default_hand("right")
+    err = _mm(_rig_hand_frames(scene, arm, names), carry @ _take_hand_frames(model, params))
+    assert err <= 5.0, f"wrist {err:.2f} mm from the take in the chest's space"
+    assert arm.smd_handcap_rig.wrist == "NONE"          # the rig's setting is left as it was
