@@ -63,3 +63,17 @@ def test_the_bakes_lowpass_option_is_the_benchs_butterworth():
     s = sb.scores(model, {"raw": noisy, "low": butterworth(noisy, lost)},
                   kinematics.keypoints(model, truth))
     assert s["low"]["noise"] < 0.5 * s["raw"]["noise"]
+
+
+def test_the_held_out_set_shares_no_take_with_the_tuning_set():
+    # tuning: takes.py's motions at seed 0 with the built-in hand (1, 0) and the 0.9x hand
+    tuning = {(1.0, 0.0, 0), (0.9, 0.06, 0)}
+    assert not {(sc, pe, sd) for _, sc, pe, sd in sb.HELDOUT_PLAIN} & tuning
+    assert all(sd != 0 for *_, sd in sb.HELDOUT_PLAIN)
+    from smd_handcap.synth.eval_motions import EVAL_MOTIONS
+    scene = sb.HELDOUT_SCENE + tuple((m, h, s) for m, h, _, s in sb.HELDOUT_PROPS)
+    assert set(EVAL_MOTIONS) <= {m for m, _, _ in scene}
+    assert not any(h.startswith("builtin") for _, h, _ in scene)
+    # the fast take's worst-frame target can be read on every held-out set
+    assert any(m == "fast" for m, *_ in sb.HELDOUT_PLAIN) and any(m == "fast" for m, *_ in sb.HELDOUT_SCENE)
+    assert any(m == "fast" for m, *_ in sb.HELDOUT_PROPS)
