@@ -73,7 +73,9 @@ def segment_predicted(depth: np.ndarray, intr: Intrinsics, model_points: np.ndar
         return out
     crop = depth[y0:y1, x0:x1]
     mask = depth_band_mask(crop, z.min() - band, z.max() + band)
-    mask = components_touching(mask, seeds - [x0, y0])
     crop_intr = intr.cropped(x0, y0, x1 - x0, y1 - y0)
-    out[y0:y1, x0:x1] = wrist_cut(crop, mask, crop_intr, wrist, forward, wrist_margin)
+    # cut before the components: a limb beside the hand that joins it only through the
+    # forearm (the upper arm of a body behind) is then not part of the hand's component
+    mask = wrist_cut(crop, mask, crop_intr, wrist, forward, wrist_margin)
+    out[y0:y1, x0:x1] = components_touching(mask, seeds - [x0, y0])
     return out

@@ -59,22 +59,129 @@ def hand_region(depth: np.ndarray, intr: Intrinsics, hand_length: float):
     the nearest blob, the arm's way to the body): the nearest blob's pixels within REACH hand
     lengths of its nearest points along the surface (depth/region.py) goes on into more
     surface (a body behind the hand), HAND_REACH of them; else all of them."""
-    blob = nearest_blob(depth)
+    region, cut, _, _ = _grown(depth, intr, hand_length, nearest_blob(depth))
+    return region, cut
+
+
+def _grown(depth, intr, hand_length, blob):
+    """(region, cut, every pixel reached, where the surface goes on past those) of
+    `hand_region` on `blob`."""
     if not blob.any():
-        return blob, blob
+        return blob, blob, blob, blob
     z0 = np.percentile(depth[blob], 0.5)
     seeds = blob & (depth <= z0 + 0.01)
     dist = surface_distance(depth, blob, seeds, intr, REACH * hand_length)
-    region = np.isfinite(dist)
-    cut = continued(depth, region, blob)
+    reached = np.isfinite(dist)
+    cut = continued(depth, reached, blob)
     if cut.sum() < 10:             # the surface ends within reach: nothing behind it to cut off
-        return region, np.zeros_like(blob)
+        return reached, np.zeros_like(blob), reached, np.zeros_like(blob)
     near = dist <= HAND_REACH * hand_length
-    return near, continued(depth, near, blob)
+    return near, continued(depth, near, blob), reached, cut
+
+
+OPEN_SHARE = 0.3     # a region past a join whose outline goes on into more surface over this
+                     #   share is a patch of a larger one (a body), not a hand
+DEEP_BLOB = 0.7      # m: the depth range of the surface whose far ends are looked at
+EXTREMITIES = 4      # far ends of the surface looked at for the hand
+HAND_AREA = 0.3                  # in hand lengths²: a hand with a little forearm, seen from the front
+MIN_AREA, MAX_AREA = 0.04, 2.0   # a candidate's area in the image plane, in hand lengths² (a
+                                 #   hand seen edge-on is about 0.1, an open hand 0.3)
+
+
+def _outline(mask: np.ndarray) -> np.ndarray:
+    """(H,W) bool: the pixels of `mask` with a 4-neighbour outside it."""
+    return mask & ~cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+
+
+def _area(depth, intr, mask) -> float:
+    """m²: the image-plane area of `mask`'s pixels at their depths."""
+    z = depth[mask]
+    return float(np.sum(z * z) / (intr.fx * intr.fy))
+
+
+def hand_regions(depth: np.ndarray, intr: Intrinsics, hand_length: float, most: int = 3):
+    """Yields up to `most` (region, cut): where the hand may be, the likeliest first. First
+    `hand_region`'s; then, where the surface goes on past it, the far end beyond each join
+    with a hand's reach back from there (an arm nearest the camera: the hand is at its far
+    end, not at its nearest points), the most hand-sized first; then the nearest surfaces
+    not reached from the first (a sleeve, a box or a second hand in front of the hand).
+    Each candidate is a hand-sized area (MIN_AREA, MAX_AREA), at least a quarter of it new."""
+    seen = []
+
+    def fresh(region_k, first=False):
+        area = _area(depth, intr, region_k) / hand_length ** 2
+        if not region_k.any() or not (first or MIN_AREA <= area <= MAX_AREA):
+            return False
+        if seen and np.count_nonzero(region_k & ~np.logical_or.reduce(seen)) < 0.25 * region_k.sum():
+            return False
+        seen.append(region_k)
+        return True
+
+    blob = nearest_blob(depth)
+    region, cut, reached, reach_cut = _grown(depth, intr, hand_length, blob)
+    if fresh(region, first=True):
+        yield region, cut
+    if len(seen) >= most:
+        return
+    if cut.any():
+        # the surface goes on past the region (an arm nearest the camera, its hand at the
+        # far end; a body): the hand may be beyond each place it goes on, past the region or
+        # past the reach
+        deep = nearest_blob(depth, DEEP_BLOB) | blob   # (an arm towards the camera: its hand
+                                                       #   is deeper than the blob's 35 cm)
+        beyond = []
+        for edge, inside in ((cut, region), (reach_cut, reached)):
+            n, labels = cv2.connectedComponents(cv2.dilate(edge.astype(np.uint8), np.ones((7, 7), np.uint8)))
+            for k in range(1, n):
+                join = edge & (labels == k)
+                if join.sum() < 5:
+                    continue
+                # the far end past the join, and a hand's reach back from there: the hand
+                # with a little of its arm, as the first region has it
+                away = surface_distance(depth, (deep & ~inside) | join, join, intr, HAND_REACH * hand_length)
+                far = np.where(np.isfinite(away), away, -1.0)
+                if far.max() < 0.25 * hand_length:
+                    continue
+                tips = far >= far.max() - 0.01
+                end = np.isfinite(surface_distance(depth, deep, tips, intr, HAND_REACH * hand_length))
+                goes_on = continued(depth, end, depth > 0)
+                if goes_on.sum() < OPEN_SHARE * _outline(end).sum():   # a hand ends at depth edges
+                    size = _area(depth, intr, end) / (HAND_AREA * hand_length ** 2)
+                    beyond.append((abs(np.log(max(size, 1e-6))), end, goes_on))
+        for _, end, join in sorted(beyond, key=lambda e: e[0]):     # the most hand-sized first
+            if len(seen) >= most:
+                return
+            if fresh(end):
+                yield end, join
+    rest = depth.copy()
+    rest[reached] = 0
+    for _ in range(4):                       # (each look a geodesic walk: a few at most)
+        if len(seen) >= most or not np.any(rest > 0):
+            break
+        blob2 = nearest_blob(rest)
+        region2, cut2, reached2, _ = _grown(rest, intr, hand_length, blob2)
+        rest[reached2] = 0
+        if fresh(region2):
+            yield region2, cut2
 
 
 def estimate_from_blob(depth: np.ndarray, intr: Intrinsics, hand_length: float) -> BlobEstimate | None:
-    blob, cut = hand_region(depth, intr, hand_length)
+    """The hand's palm centre, normal and direction on `hand_region`'s region."""
+    return estimate_from_region(depth, intr, hand_length, *hand_region(depth, intr, hand_length))
+
+
+def estimates(depth: np.ndarray, intr: Intrinsics, hand_length: float, most: int = 3):
+    """Yields a `BlobEstimate` on each of `hand_regions`, the likeliest first (each made
+    only when asked for: the search stops at the first that fits)."""
+    for region, cut in hand_regions(depth, intr, hand_length, most):
+        est = estimate_from_region(depth, intr, hand_length, region, cut)
+        if est is not None:
+            yield est
+
+
+def estimate_from_region(depth, intr, hand_length, blob, cut) -> BlobEstimate | None:
+    """The palm of a hand whose region (with some forearm) is `blob (H,W) bool`, `cut` where
+    it was cut from more surface (the arm's way to the body)."""
     ys, xs = np.nonzero(blob)
     if len(ys) < 50:
         return None
@@ -121,11 +228,33 @@ def estimate_from_blob(depth: np.ndarray, intr: Intrinsics, hand_length: float) 
             candidates.append(c)
     near = keep & (np.linalg.norm(pts - centre, axis=1) < 0.035)
     local = pts[near] if near.sum() >= 10 else pts[keep]
+    if len(local) < 10:                 # (a sliver past a join, no hand)
+        return None
     _, _, vt2 = np.linalg.svd(local - local.mean(0), full_matrices=False)
     normal = vt2[2] if vt2[2, 2] < 0 else -vt2[2]
     up = up - normal * (up @ normal)
     up /= np.linalg.norm(up)
     return BlobEstimate(mask=mask, centre=centre, normal=normal, up=up, candidates=tuple(candidates))
+
+
+def outline_free(depth: np.ndarray, intr: Intrinsics, points: np.ndarray, step: float = 0.05) -> float:
+    """Share (0-1) of the pixels just outside the model's silhouette (`points (N,3)` m, camera
+    space: its surface samples) where the depth does not go on from the model's: background,
+    no depth, or a depth edge. A hand held out in the air is free all round but its wrist; a
+    hand fitted onto a larger surface (a patch of the torso, the forearm) is not."""
+    h, w = depth.shape
+    uv = np.rint(intr.project(points)).astype(int)
+    ok = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h) & (points[:, 2] > 0)
+    if ok.sum() < 10:
+        return 0.0
+    zmap = np.full((h, w), 1e3, np.float32)
+    np.minimum.at(zmap, (uv[ok, 1], uv[ok, 0]), points[ok, 2].astype(np.float32))
+    zmap = cv2.erode(zmap, np.ones((3, 3), np.uint8))            # splats closed into a silhouette
+    inside = zmap < 1e3
+    ring = cv2.dilate(inside.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool) & ~inside
+    z_model = cv2.erode(zmap, np.ones((9, 9), np.uint8))[ring]    # the model's depth next to it
+    d = depth[ring]
+    return float(np.mean((d <= 0) | (np.abs(d - z_model) > step))) if ring.any() else 0.0
 
 
 def _rotation_from_pairs(a1, a2, b1, b2) -> np.ndarray:

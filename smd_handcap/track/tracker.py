@@ -210,6 +210,18 @@ class Tracker:
         if blob is None:
             self.opt = optimiser
             return p, iters, problem
+        if self._share_on(blob.obs, p) < 0.5:
+            # the search found the hand elsewhere (another of init.hand_regions): the two
+            # compared as the search compares its places, each on its own segmentation
+            if self._place_score(depth, q, blob) < s.doubt.margin * self._place_score(depth, p, problem):
+                self._doubt_needed = s.doubt.frames
+                self._steps_from_curvature(blob, q)
+                self.params = None
+                blob.last_fit = blob.fit_report(q)
+                return q, iters + more, blob
+            self._doubt_needed = s.doubt.cooldown
+            self.opt = optimiser
+            return p, iters + more, problem
         best = (blob.fit_report(q).badness, q, blob)
         # the long fingers curled / opened, the thumb left as tracked: a thumb curled out of
         # sight behind the palm costs nothing there, and once swapped in it stayed curled
@@ -547,9 +559,42 @@ class Tracker:
             if best is not None and not self._is_lost(best[0]):
                 self._last_good = None
                 return best[1], best[2], best[3]
-        est = init.estimate_from_blob(depth, self.intr, self.hand_length * self.scale)
-        if est is None:
+        # the likeliest place first; if its fit is doubtful, the others too (a far end of the
+        # arm, another surface), the best kept by fit and by how free of more surface its
+        # outline is (any patch of a body fits a flat hand; a hand's outline is a depth edge)
+        best, total = None, 0
+        for est in init.estimates(depth, self.intr, self.hand_length * self.scale, self.settings.init.regions):
+            got = self._initialise_on(depth, est)
+            if got is None:
+                continue
+            total += got[2]
+            if best is None and not self._is_doubtful(got[0]):
+                return got[1], total, got[3]
+            score = self._place_score(depth, got[1], got[3], got[0])
+            if best is None or score < best[0]:
+                best = (score, got)
+        if best is None:
             return None, 0, None
+        return best[1][1], total, best[1][3]
+
+    def _place_score(self, depth, p, problem, fit=None) -> float:
+        """Lower is likelier the hand: the fit's badness over how free of more surface the
+        model's outline at p is (`init.outline_free`)."""
+        fit = fit or problem.fit_report(p)
+        points = posed_pool(self.model, p, self.pool, self.scale)[0]
+        return fit.badness / max(init.outline_free(depth, self.intr, points), 0.05)
+
+    def _share_on(self, obs, p) -> float:
+        """Share (0-1) of the model's surface samples at p that project onto `obs`'s hand pixels."""
+        points = posed_pool(self.model, p, self.pool, self.scale)[0]
+        uv = np.rint(self.intr.project(points)).astype(int) - [obs.x0, obs.y0]
+        h, w = obs.valid.shape
+        ok = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+        return float(np.mean(obs.valid[uv[ok, 1], uv[ok, 0]])) * ok.mean() if ok.any() else 0.0
+
+    def _initialise_on(self, depth, est):
+        """(fit, params, iterations, problem) of the blob search on one
+        region's estimate (`init.hypotheses`), or None if no hypothesis could be solved."""
         # every hypothesis gets a short solve at the current scale; the best one a long one
         self._calibration_paused = True
         # the blob's own mask: a wrong hypothesis must not cut the hand at its wrist
@@ -565,7 +610,7 @@ class Tracker:
             scored.append((problem.fit_report(p).badness, p))
         if not scored:
             self._calibration_paused = False
-            return None, 0, None
+            return None
         # the best with the palm towards the camera and the best with its back towards it
         # get a long solve (hand size still fixed: a pose that is not yet right would
         # shrink the hand), the better one is kept. Palm-only fits with open fingers do not
@@ -602,8 +647,8 @@ class Tracker:
             own = settled
         self._calibration_paused = False
         if own is not None and problem.fit_report(q).badness < fit.badness:
-            return q, total, own
-        return p, total, problem
+            return own.fit_report(q), q, total, own
+        return problem.fit_report(p), p, total, problem
 
 
 def recentred(model: HandModel, p: np.ndarray, old_scale: float, new_scale: float) -> np.ndarray:

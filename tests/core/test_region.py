@@ -1,18 +1,25 @@
 """The hand region (depth/region.py, track/init.hand_region): geodesic distance over the
 surface, cut at depth jumps, and a hand joined by its arm to a body behind it kept apart
 from the body."""
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from smd_handcap import synth
 from smd_handcap.depth.camera import Intrinsics
 from smd_handcap.depth.region import continued, surface_distance
+from smd_handcap.eval.splits import TakeSpec
+from smd_handcap.io.take import Take
 from smd_handcap.model import dofs, kinematics
 from smd_handcap.model.default_hand import default_hand
 from smd_handcap.synth import raster
+from smd_handcap.synth.scene_takes import write_eval_take
 from smd_handcap.track import init
+from smd_handcap.track.tracker import Tracker
 
 INTR = Intrinsics.default(160, 120)
+ASSETS = Path(__file__).resolve().parents[1] / "assets" / "webxr-generic-hand"
 
 
 def test_distance_runs_over_the_surface_and_stops_at_depth_jumps():
@@ -67,3 +74,25 @@ def test_a_surface_continued_beyond_the_region_is_found_where_it_goes_on():
     assert cont[:, 9].all() and not cont[:, :9].any()
     region[:, :20] = True                                 # ends at the step: goes on nowhere
     assert not continued(depth, region, mask).any()
+
+
+@pytest.mark.slow
+def test_an_arm_nearest_the_camera_is_followed_to_its_hand(tmp_path):
+    """The tuning split's body take (issue 17): forearm and upper arm nearest the camera,
+    the hand at the forearm's far end before the torso. The region of the nearest points
+    is the two arms; the hand is one of the places `hand_regions` looks at next (past the
+    region's join), and the tracker's first frame finds it there."""
+    spec = TakeSpec("tuning", "body", "varied:1:right", "tap", 1, frames=5)
+    path = write_eval_take(tmp_path / "take", spec, ASSETS)
+    take, gt = Take.open(path), np.load(path / "gt.npz")
+    tracker = Tracker(default_hand("right"), take.intrinsics)
+    depth = tracker._without_planes(take.read(0))
+    hand = gt["hand_mask"][0] & (depth > 0)
+    length = tracker.hand_length
+    first, _ = init.hand_region(depth, take.intrinsics, length)
+    assert (first & hand).sum() < 0.8 * hand.sum()          # the nearest points: arms, a palm's end
+    shares = [(r & hand).sum() / hand.sum() for r, _ in init.hand_regions(depth, take.intrinsics, length, 4)]
+    assert max(shares) > 0.9
+    r = tracker.track(take.read(0))
+    assert not r.lost
+    assert np.linalg.norm(r.keypoints - gt["keypoints"][0], axis=1).mean() < 0.025
