@@ -16,7 +16,7 @@ from smd_handcap.model.default_hand import default_hand
 from smd_handcap.synth import raster
 from smd_handcap.synth.scene_takes import write_eval_take
 from smd_handcap.track import init
-from smd_handcap.track.tracker import Tracker
+from smd_handcap.track.tracker import Tracker, TrackerSettings
 
 INTR = Intrinsics.default(160, 120)
 ASSETS = Path(__file__).resolve().parents[1] / "assets" / "webxr-generic-hand"
@@ -85,7 +85,7 @@ def test_an_arm_nearest_the_camera_is_followed_to_its_hand(tmp_path):
     spec = TakeSpec("tuning", "body", "varied:1:right", "tap", 1, frames=5)
     path = write_eval_take(tmp_path / "take", spec, ASSETS)
     take, gt = Take.open(path), np.load(path / "gt.npz")
-    tracker = Tracker(default_hand("right"), take.intrinsics)
+    tracker = Tracker(default_hand("right"), take.intrinsics, TrackerSettings().changed(init__regions=4))
     depth = tracker._without_planes(take.read(0))
     hand = gt["hand_mask"][0] & (depth > 0)
     length = tracker.hand_length
