@@ -87,6 +87,7 @@ class LostSettings:
                                       #   model's fits a few mm worse everywhere: its gates follow)
     coverage: float = 0.55            # share of visible model points on hand pixels below this: lost
     explained: float = 0.6            # share of hand pixels within 1 cm of the model below this: lost
+    search_again: bool = True         # a tracked frame that comes out lost is searched for afresh at once
 
 
 @dataclass

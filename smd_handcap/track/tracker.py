@@ -136,8 +136,11 @@ class Tracker:
         if problem is None:
             return self._lost(t0, "hand not found")
         fit = getattr(problem, "last_fit", None) or problem.fit_report(p)
-        rms = fit.rms
         why = self._lost_reason(fit)
+        if why is not None and self.params is not None and self.settings.lost.search_again:
+            p, fit, why, problem, more = self._search_again(depth, p, fit, why, problem)
+            iters += more
+        rms = fit.rms
         lost = why is not None
         if not lost and fit.coverage >= self.settings.doubt.coverage and fit.explained >= self.settings.doubt.explained:
             self._fits.append(rms)
@@ -159,6 +162,22 @@ class Tracker:
         return FrameResult(params=p, keypoints=keypoints, lost=bool(lost),
                            seconds=time.perf_counter() - t0, iterations=iters,
                            residual_mm=rms * 1000, scale=self.scale, error=why)
+
+    def _search_again(self, depth, p, fit, why, problem):
+        """A tracked frame that came out lost (the hand moved further than the prediction
+        follows: real takes kept every 20th frame) searched for on the same frame as after a
+        loss: the last pose with its digits as they were, curled and open, then the blob.
+        (p, fit, why, problem, iterations): the search's if it is not lost, else as given."""
+        last, previous = self.params, self.previous
+        self._last_good, self.params, self.previous = last, None, None
+        q, more, found = self._initialise(depth)
+        if found is not None:
+            fit2 = getattr(found, "last_fit", None) or found.fit_report(q)
+            if self._lost_reason(fit2) is None:
+                self._last_good = None
+                return q, fit2, None, found, more
+        self.params, self.previous = last, previous
+        return p, fit, why, problem, more
 
     def _without_planes(self, depth: np.ndarray) -> np.ndarray:
         """The frame with the large plane it shows (a desk under the hand, a wall behind it)

@@ -494,3 +494,25 @@ def test_components_touching_keeps_the_seeded_components_of_their_size():
         np.testing.assert_array_equal(out, expect)
     none = segment.components_touching(mask, np.array([[59.0, 39.0]]))      # a background seed
     assert not none.any()
+
+
+def test_a_frame_lost_by_tracking_is_searched_for_again_at_once():
+    """A hand that moved further than the prediction follows (real takes kept every 20th
+    frame): the tracked solve comes out lost, and the same frame's fresh search finds it
+    (`lost.search_again`); without it the frame is lost and only the next one starts again."""
+    model, intr = default_hand(), Intrinsics.default(320, 240)
+    p = synth.motion_params("grasp", 60)
+    far = p[20].copy()
+    far[:3] += [0.07, -0.05, 0.0]                      # 9 cm aside, the fingers 20 frames on
+    frames = [SensorModel().apply(synth.render_frame(model, q, intr), np.random.default_rng(k))
+              for k, q in enumerate((p[0], far))]
+    got = {}
+    for again in (False, True):
+        tracker = Tracker(model, intr, TrackerSettings().changed(calibration__size_frames=0,
+                                                                 lost__search_again=again))
+        tracker.track(frames[0])
+        got[again] = tracker.track(frames[1])
+    assert got[False].lost
+    assert not got[True].lost
+    truth = kinematics.keypoints(model, far)
+    assert np.linalg.norm(got[True].keypoints - truth, axis=1).mean() < 0.02       # found there
