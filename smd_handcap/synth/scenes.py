@@ -183,10 +183,23 @@ class SceneTake:
 
     def frame(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         """(depth (H,W) m clean, hand_mask (H,W) bool where the hand is the nearest surface)."""
+        layers = self.layers(i)
+        hand = layers[0][0]
+        depth = raster.composite(*(d for d, _ in layers))
+        mask = (hand > 0) & (np.abs(depth - hand) < 1e-6)
+        return depth, mask
+
+    def layers(self, i: int, hand_labels=None) -> list[tuple[np.ndarray, object]]:
+        """Frame i's surfaces, the hand first: [(depth (H,W) m, label)], label the layer's
+        kind ('forearm' | 'other') or, for the hand with `hand_labels (T,) int`, its (H,W)
+        int32 per-pixel triangle labels (-1 = none; else None). The frame is their composite."""
         intr, pr = self.intr, self.props
         kp = self.keypoints[i]
-        hand = self.hand_depth(i)
-        layers = [hand]
+        if hand_labels is None:
+            layers = [(self.hand_depth(i), None)]
+        else:
+            layers = [raster.render_depth(self.hand.vertices(self.params[i]), self.hand.triangles, intr,
+                                          tri_label=hand_labels)]
         wrist, back = kp[0], _forearm_axis(kp)
         r = pr["r_forearm"]
         elbow = wrist + back * (0.40 if self.scene == "ego" else 0.27)
@@ -200,41 +213,41 @@ class SceneTake:
             v, t = raster.cylinder_mesh(wrist + back * 0.012, elbow, r, 1.35 * r, 20)
         else:
             v, t = raster.cylinder_mesh(wrist + back * 0.012, elbow, r, 1.35 * r, 20)
-        layers.append(raster.render_depth(v, t, intr))
+        layers.append((raster.render_depth(v, t, intr), "forearm"))
         if "desk_normal" in pr:
-            layers.append(render_disc_plane(intr, pr["desk_point"], pr["desk_normal"], pr["desk_centre"], 0.6))
+            layers.append((render_disc_plane(intr, pr["desk_point"], pr["desk_normal"], pr["desk_centre"], 0.6),
+                           "other"))
         if self.scene == "body":
             z = pr["torso_z"]
             v, t = box_mesh([pr["shoulder"][0] * 0.3, kp[0][1] + 0.15, z + 0.1], [0.2, 0.3, 0.1])
-            layers.append(raster.render_depth(v, t, intr))
+            layers.append((raster.render_depth(v, t, intr), "other"))
             shoulder = np.array([pr["shoulder"][0], pr["shoulder"][1] - 0.1, z + 0.02])
             v, t = raster.cylinder_mesh(elbow, shoulder, 1.35 * r, 1.6 * r, 20)
-            layers.append(raster.render_depth(v, t, intr))
+            layers.append((raster.render_depth(v, t, intr), "forearm"))      # the upper arm
         if self.scene == "object":
             across = kp[_K.index("little_mcp")] - kp[_K.index("index_mcp")]
             across /= np.linalg.norm(across)
             n = _volar(self.hand, kp)
             centre = kp[[0, 5, 9, 13, 17]].mean(0) * 0.5 + kp[9] * 0.5 + n * 0.03
             v, t = raster.cylinder_mesh(centre - across * 0.09, centre + across * 0.06, 0.028, 0.028, 24)
-            layers.append(raster.render_depth(v, t, intr))
+            layers.append((raster.render_depth(v, t, intr), "other"))
         if self.scene == "sleeve":
             v, t = raster.cylinder_mesh(wrist + back * pr["cuff"], wrist + back * 0.3,
                                         pr["r_sleeve"], pr["r_sleeve"] * 1.1, 24)
-            layers.append(raster.render_depth(v, t, intr))
+            layers.append((raster.render_depth(v, t, intr), "forearm"))
         if self.scene == "head":
             v, t = ellipsoid_mesh(pr["head_centre"], [0.075, 0.10, 0.085])
-            layers.append(raster.render_depth(v, t, intr))
+            layers.append((raster.render_depth(v, t, intr), "other"))
         if self.scene == "second_hand":
             m, p2 = pr["other"], pr["other_params"]
-            layers.append(raster.render_depth(kinematics.skin(m, p2), m.triangles, intr, cull_backfaces=True))
+            layers.append((raster.render_depth(kinematics.skin(m, p2), m.triangles, intr, cull_backfaces=True),
+                           "other"))
             k2 = kinematics.keypoints(m, p2)
             v, t = raster.cylinder_mesh(k2[0] + _forearm_axis(k2) * 0.012, k2[0] + _forearm_axis(k2) * 0.28,
                                         0.025, 0.034, 20)
-            layers.append(raster.render_depth(v, t, intr))
+            layers.append((raster.render_depth(v, t, intr), "other"))
         for v, t in pr.get("things", []):
-            layers.append(raster.render_depth(v, t, intr))
+            layers.append((raster.render_depth(v, t, intr), "other"))
         # a far wall behind everything (the room)
-        layers.append(raster.render_plane(intr, np.array([0.0, 0.0, 1.1]), np.array([0.05, -0.1, -1.0])))
-        depth = raster.composite(*layers)
-        mask = (hand > 0) & (np.abs(depth - hand) < 1e-6)
-        return depth, mask
+        layers.append((raster.render_plane(intr, np.array([0.0, 0.0, 1.1]), np.array([0.05, -0.1, -1.0])), "other"))
+        return layers

@@ -1,0 +1,280 @@
+"""A per-pixel hand-part classifier on depth alone: a randomised decision forest on depth-
+difference features (Shotton et al. 2011, Keskin et al. 2012), and part centres from it.
+
+Parts (`PARTS`): other (everything that is not the performer's hand or arm), forearm (the
+arm and a sleeve), palm (carpus and the long fingers' metacarpals), thumb (its three bones,
+the metacarpal included), fingers (the long fingers' phalanges).
+
+Features: f(x) = d(x + u / d(x)) − d(x + v / d(x)), the offsets u, v (2,) m in the image
+plane at the pixel's depth, so a pixel offset is fx·u / d(x): the same hand gives the same
+features at any depth and any resolution. A probe out of the image or on an invalid pixel
+reads `BACKGROUND_M`; differences are clipped to ±`CLIP_M`. The model's offsets (F,4) m are
+stored with it.
+
+The forest (`Forest`) is trained by synth/train_parts.py (OpenCV's random trees) and shipped
+as plain arrays (smd_handcap/data/parts_forest.npz): nodes in pre-order (a node's left child
+is the next node), per node the feature, threshold and right child, per leaf the class
+distribution of the training pixels that reached it. `predict` walks all pixels and trees
+level by level and reads only the feature each node asks for (no (N,F) feature matrix).
+
+`part_centres` gives each part's centre (3,) m camera space (mean shift over the back-
+projected pixels weighted by probability and pixel area, the densest of several modes), the
+hand's axis (palm → fingers) and a thumb-side cue (`thumb_side`, `palm_towards_camera`).
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from .camera import Intrinsics
+
+PARTS = ("other", "forearm", "palm", "thumb", "fingers")
+PART_INDEX = {p: i for i, p in enumerate(PARTS)}
+BACKGROUND_M = 100.0     # what a probe off the image or on an invalid pixel reads
+CLIP_M = 0.3             # m: differences beyond are clipped (the far wall and the void alike)
+DEFAULT_PATH = Path(__file__).resolve().parents[1] / "data" / "parts_forest.npz"
+# mean-shift bandwidth per part, m (Shotton's per-part bandwidths: about a part's half size)
+BANDWIDTH = {"forearm": 0.05, "palm": 0.03, "thumb": 0.02, "fingers": 0.035}
+MIN_AREA_M2 = 1.5e-4     # a part with less probability-weighted visible area (1.5 cm²) is not found
+MIN_PROB = 0.3           # pixels below this probability of a part do not vote for its centre
+
+
+def random_offsets(n: int, rng: np.random.Generator, reach_m: float = 0.15, unary: float = 0.5) -> np.ndarray:
+    """(n,4) float32 m offsets (ux, uy, vx, vy): radii up to reach_m, denser near the pixel;
+    a share `unary` has v = 0 (the probe against the pixel itself)."""
+    r = reach_m * rng.random((n, 2)) ** 1.5
+    a = rng.uniform(0, 2 * np.pi, (n, 2))
+    off = np.stack([r[:, 0] * np.cos(a[:, 0]), r[:, 0] * np.sin(a[:, 0]),
+                    r[:, 1] * np.cos(a[:, 1]), r[:, 1] * np.sin(a[:, 1])], 1)
+    off[rng.random(n) < unary, 2:] = 0.0
+    return off.astype(np.float32)
+
+
+def _read(depth: np.ndarray, ys: np.ndarray, xs: np.ndarray, sx: np.ndarray, sy: np.ndarray,
+          ox: np.ndarray, oy: np.ndarray) -> np.ndarray:
+    """Depth (…) m at pixels (xs + sx·ox, ys + sy·oy) rounded, BACKGROUND_M off the image or
+    where invalid. sx, sy px per m at each pixel's depth (fx / d), ox, oy m."""
+    h, w = depth.shape
+    u = np.rint(xs + sx * ox).astype(np.intp)
+    v = np.rint(ys + sy * oy).astype(np.intp)
+    inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    z = depth[np.where(inside, v, 0), np.where(inside, u, 0)]
+    return np.where(inside & (z > 0), z, np.float32(BACKGROUND_M))
+
+
+def features(depth: np.ndarray, intr: Intrinsics, ys: np.ndarray, xs: np.ndarray,
+             offsets: np.ndarray) -> np.ndarray:
+    """(N,F) float32 m clipped depth differences at pixels (ys, xs) (N,) of valid depth, for
+    offsets (F,4) m. For training; `Forest.leaves` reads only what its nodes ask for."""
+    depth = np.asarray(depth, np.float32)
+    d = depth[ys, xs]
+    sx, sy = (intr.fx / d)[:, None], (intr.fy / d)[:, None]
+    y, x = ys[:, None], xs[:, None]
+    a = _read(depth, y, x, sx, sy, offsets[None, :, 0], offsets[None, :, 1])
+    b = _read(depth, y, x, sx, sy, offsets[None, :, 2], offsets[None, :, 3])
+    return np.clip(a - b, -CLIP_M, CLIP_M).astype(np.float32)
+
+
+@dataclass(frozen=True, eq=False)
+class Forest:
+    """Trees as arrays over all nodes (pre-order per tree; node n's left child is n + 1).
+
+    feature (N,) int16 (-1 = leaf), threshold (N,) float32 m (go left when f <= threshold),
+    right (N,) int32 right child, leaf (N,) int32 row of `dist` (-1 = internal), dist (L,P)
+    float32 class distribution per leaf, roots (T,) int32, offsets (F,4) float32 m."""
+
+    feature: np.ndarray
+    threshold: np.ndarray
+    right: np.ndarray
+    leaf: np.ndarray
+    dist: np.ndarray
+    roots: np.ndarray
+    offsets: np.ndarray
+
+    def __post_init__(self):
+        object.__setattr__(self, "max_level", _tree_depth(self))   # deepest leaf: the steps a walk takes
+
+    def leaves(self, depth: np.ndarray, intr: Intrinsics, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
+        """(T,N) leaf node reached by each pixel (ys, xs) (N,) of valid depth in each tree."""
+        depth = np.asarray(depth, np.float32)
+        n = len(ys)
+        node = np.repeat(self.roots.astype(np.intp), n)                    # (T·N,)
+        pix = np.tile(np.arange(n), len(self.roots))
+        d = depth[ys, xs]
+        sx, sy = (intr.fx / d).astype(np.float32), (intr.fy / d).astype(np.float32)
+        active = np.arange(len(node))
+        for _ in range(self.max_level + 1):
+            f = self.feature[node[active]]
+            active = active[f >= 0]
+            if not len(active):
+                break
+            nd = node[active]
+            f = self.feature[nd]
+            p = pix[active]
+            off = self.offsets[f]                                          # (A,4)
+            y, x, a_sx, a_sy = ys[p], xs[p], sx[p], sy[p]
+            a = _read(depth, y, x, a_sx, a_sy, off[:, 0], off[:, 1])
+            b = _read(depth, y, x, a_sx, a_sy, off[:, 2], off[:, 3])
+            val = np.clip(a - b, -CLIP_M, CLIP_M)
+            node[active] = np.where(val <= self.threshold[nd], nd + 1, self.right[nd])
+        return node.reshape(len(self.roots), n)
+
+    def leaves_from_features(self, X: np.ndarray) -> np.ndarray:
+        """(T,N) leaf node of each row of X (N,F) in each tree (training, scoring)."""
+        n = len(X)
+        node = np.repeat(self.roots.astype(np.intp), n)
+        pix = np.tile(np.arange(n), len(self.roots))
+        for _ in range(self.max_level + 1):
+            f = self.feature[node]
+            inner = f >= 0
+            if not inner.any():
+                break
+            val = X[pix, np.maximum(f, 0)]
+            step = np.where(val <= self.threshold[node], node + 1, self.right[node])
+            node = np.where(inner, step, node)
+        return node.reshape(len(self.roots), n)
+
+    def probs(self, leaves: np.ndarray) -> np.ndarray:
+        """(N,P) float32 mean class distribution over the trees of leaves (T,N)."""
+        return self.dist[self.leaf[leaves]].mean(axis=0).astype(np.float32)
+
+    def save(self, path, meta: dict | None = None) -> None:
+        """Write a compressed .npz: the arrays, small dtypes (dist as uint8 /255), meta json."""
+        q = np.rint(self.dist * 255).astype(np.uint8)
+        np.savez_compressed(path, feature=self.feature.astype(np.int16), threshold=self.threshold.astype(np.float32),
+                            right=self.right.astype(np.int32), leaf=self.leaf.astype(np.int32), dist=q,
+                            roots=self.roots.astype(np.int32), offsets=self.offsets.astype(np.float32),
+                            meta=json.dumps({"parts": PARTS, "clip_m": CLIP_M, "background_m": BACKGROUND_M,
+                                             **(meta or {})}))
+
+    @classmethod
+    def load(cls, path) -> tuple["Forest", dict]:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            if tuple(meta["parts"]) != PARTS or meta["clip_m"] != CLIP_M or meta["background_m"] != BACKGROUND_M:
+                raise ValueError(f"{path}: trained for other parts or feature constants ({meta['parts']})")
+            dist = z["dist"].astype(np.float32)
+            dist /= np.maximum(dist.sum(1, keepdims=True), 1e-6)
+            forest = cls(feature=z["feature"].astype(np.intp), threshold=z["threshold"],
+                         right=z["right"].astype(np.intp), leaf=z["leaf"].astype(np.intp), dist=dist,
+                         roots=z["roots"].astype(np.intp), offsets=z["offsets"])
+        return forest, meta
+
+
+def _tree_depth(forest: Forest) -> int:
+    """The deepest level of any leaf (a walk over the pre-order arrays)."""
+    level = np.zeros(len(forest.feature), np.int64)
+    inner = np.nonzero(forest.feature >= 0)[0]
+    for n in inner:                                       # pre-order: a parent before its children
+        level[n + 1] = level[forest.right[n]] = level[n] + 1
+    return int(level.max()) if len(level) else 0
+
+
+class PartClassifier:
+    """The forest with its provenance (`meta`); `predict` labels a depth map's pixels."""
+
+    def __init__(self, forest: Forest, meta: dict | None = None):
+        self.forest = forest
+        self.meta = meta or {}
+
+    @classmethod
+    def load(cls, path=None) -> "PartClassifier":
+        """The classifier at `path` (default: the shipped model, read once and cached)."""
+        return _load_cached(str(Path(path or DEFAULT_PATH).resolve()))
+
+    def predict(self, depth: np.ndarray, intr: Intrinsics, mask: np.ndarray | None = None,
+                stride: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """(labels (H,W) int8 part index, -1 where not classified; probs (H,W,P) float32) for
+        the valid pixels within `mask` (H,W) bool, every `stride`-th row and column."""
+        depth = np.nan_to_num(np.asarray(depth, np.float32), nan=0.0, posinf=0.0, neginf=0.0)
+        h, w = depth.shape
+        labels = np.full((h, w), -1, np.int8)
+        probs = np.zeros((h, w, len(PARTS)), np.float32)
+        sel = depth > 0
+        if mask is not None:
+            sel &= np.asarray(mask, bool)
+        if stride > 1:
+            grid = np.zeros_like(sel)
+            grid[::stride, ::stride] = True
+            sel &= grid
+        ys, xs = np.nonzero(sel)
+        if len(ys):
+            p = self.forest.probs(self.forest.leaves(depth, intr, ys, xs))
+            probs[ys, xs] = p
+            labels[ys, xs] = np.argmax(p, axis=1)
+        return labels, probs
+
+
+@lru_cache(maxsize=4)
+def _load_cached(path: str) -> PartClassifier:
+    forest, meta = Forest.load(path)
+    return PartClassifier(forest, meta)
+
+
+# ---- part centres ---------------------------------------------------------------------------
+
+def mean_shift_mode(points: np.ndarray, weights: np.ndarray, bandwidth: float, seeds: int = 6,
+                    iters: int = 12) -> np.ndarray:
+    """(3,) m the densest mode of points (N,3) weighted (N,): mean shift with a Gaussian of
+    `bandwidth` m from the weighted median and the `seeds` heaviest points."""
+    order = np.argsort(-weights)
+    cw = np.cumsum(weights[np.argsort(points, axis=0)], axis=0)          # per-coordinate weighted median
+    med = np.array([points[np.argsort(points[:, k])[np.searchsorted(cw[:, k], cw[-1, k] / 2)], k]
+                    for k in range(3)])
+    c = np.concatenate([med[None], points[order[:seeds]]])               # (S,3)
+    inv = -0.5 / bandwidth ** 2
+    for _ in range(iters):
+        k = weights[None] * np.exp(inv * ((points[None] - c[:, None]) ** 2).sum(-1))   # (S,N)
+        c = (k @ points) / np.maximum(k.sum(1, keepdims=True), 1e-12)
+    density = (weights[None] * np.exp(inv * ((points[None] - c[:, None]) ** 2).sum(-1))).sum(1)
+    return c[int(np.argmax(density))]
+
+
+def thumb_side(palm, fingers, thumb) -> float:
+    """Signed sine of the angle from the palm→fingers axis to palm→thumb in the image (x right,
+    y down; points (3,) m camera space): > 0 the thumb lies clockwise of the axis on screen."""
+    p, f, t = (np.asarray(q, float)[:2] / float(q[2]) for q in (palm, fingers, thumb))
+    a, b = f - p, t - p
+    n = np.linalg.norm(a) * np.linalg.norm(b)
+    return float((a[0] * b[1] - a[1] * b[0]) / n) if n > 0 else 0.0
+
+
+def palm_towards_camera(side: str, side_sine: float) -> bool | None:
+    """Whether the palm faces the camera, from the hand's side and `thumb_side`: a right hand's
+    thumb lies clockwise of its axis seen from the palm side (a left hand's anticlockwise)."""
+    if side_sine == 0:
+        return None
+    return (side_sine > 0) == (side == "right")
+
+
+def part_centres(depth: np.ndarray, intr: Intrinsics, probs: np.ndarray, mask: np.ndarray | None = None,
+                 min_area_m2: float = MIN_AREA_M2) -> dict:
+    """{part: (3,) m camera-space centre or None} for forearm, palm, thumb and fingers (the
+    visible surface's densest mode), plus 'hand_axis' (3,) unit palm → fingers or None and
+    'thumb_side' float (`thumb_side` of the three centres, 0 when one is missing).
+    probs (H,W,P) from `PartClassifier.predict`; mask (H,W) bool limits the pixels used."""
+    depth = np.asarray(depth, np.float32)
+    sel = (depth > 0) & (probs.max(-1) > 0)
+    if mask is not None:
+        sel &= np.asarray(mask, bool)
+    ys, xs = np.nonzero(sel)
+    z = depth[ys, xs].astype(np.float64)
+    pts = np.stack([(xs - intr.cx) / intr.fx * z, (ys - intr.cy) / intr.fy * z, z], 1)   # (N,3) m
+    area = z ** 2 / (intr.fx * intr.fy)                                                 # m² per pixel
+    out: dict = {}
+    for part in ("forearm", "palm", "thumb", "fingers"):
+        p = probs[ys, xs, PART_INDEX[part]].astype(np.float64)
+        keep = p >= MIN_PROB
+        w = p[keep] * area[keep]
+        out[part] = (mean_shift_mode(pts[keep], w, BANDWIDTH[part]) if w.sum() >= min_area_m2 else None)
+    palm, fingers, thumb = out["palm"], out["fingers"], out["thumb"]
+    axis = None
+    if palm is not None and fingers is not None and np.linalg.norm(fingers - palm) > 1e-6:
+        axis = (fingers - palm) / np.linalg.norm(fingers - palm)
+    out["hand_axis"] = axis
+    out["thumb_side"] = thumb_side(palm, fingers, thumb) if axis is not None and thumb is not None else 0.0
+    return out
