@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from .camera import Intrinsics
@@ -41,6 +42,7 @@ DEFAULT_PATH = Path(__file__).resolve().parents[1] / "data" / "parts_forest.npz"
 BANDWIDTH = {"forearm": 0.05, "palm": 0.03, "thumb": 0.02, "fingers": 0.035}
 MIN_AREA_M2 = 1.5e-4     # a part with less probability-weighted visible area (1.5 cm²) is not found
 MIN_PROB = 0.3           # pixels below this probability of a part do not vote for its centre
+FILL_PX = 1              # a hole pixel reads the nearest valid depth within this many px (sensor dropout)
 
 
 def random_offsets(n: int, rng: np.random.Generator, reach_m: float = 0.15, unary: float = 0.5) -> np.ndarray:
@@ -54,29 +56,48 @@ def random_offsets(n: int, rng: np.random.Generator, reach_m: float = 0.15, unar
     return off.astype(np.float32)
 
 
-def _read(depth: np.ndarray, ys: np.ndarray, xs: np.ndarray, sx: np.ndarray, sy: np.ndarray,
-          ox: np.ndarray, oy: np.ndarray) -> np.ndarray:
-    """Depth (…) m at pixels (xs + sx·ox, ys + sy·oy) rounded, BACKGROUND_M off the image or
-    where invalid. sx, sy px per m at each pixel's depth (fx / d), ox, oy m."""
-    h, w = depth.shape
-    u = np.rint(xs + sx * ox).astype(np.intp)
-    v = np.rint(ys + sy * oy).astype(np.intp)
-    inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
-    z = depth[np.where(inside, v, 0), np.where(inside, u, 0)]
-    return np.where(inside & (z > 0), z, np.float32(BACKGROUND_M))
+def fill_holes(depth: np.ndarray, px: int) -> np.ndarray:
+    """(H,W) float32 m: each invalid pixel the nearest valid depth within px (8-connected),
+    BACKGROUND_M where there is none. Why: a probe on one dropped pixel of a finger would read
+    the void and flip a split; a real gap (wider than 2·px) stays."""
+    far = np.where(depth > 0, depth, np.float32(BACKGROUND_M)).astype(np.float32)
+    if px <= 0:
+        return far
+    return np.where(depth > 0, far, cv2.erode(far, np.ones((2 * px + 1, 2 * px + 1), np.uint8)))
+
+
+class _Probe:
+    """Reads depth at offsets from pixels: the image with a one-pixel border of BACKGROUND_M
+    (invalid pixels read it too); a probe off the image is clipped onto the border. The same
+    float32 arithmetic for training (`features`) and the walk (`Forest.leaves`)."""
+
+    def __init__(self, depth: np.ndarray, intr: Intrinsics, ys: np.ndarray, xs: np.ndarray, repeat: int = 1):
+        h, w = depth.shape
+        pad = np.full((h + 2, w + 2), BACKGROUND_M, np.float32)
+        pad[1:-1, 1:-1] = fill_holes(depth, FILL_PX)
+        self.pad, self.w2 = pad.ravel(), w + 2
+        self.hi_x, self.hi_y = np.float32(w + 1.5), np.float32(h + 1.5)
+        d = depth[ys, xs].astype(np.float32)
+        self.sx = np.tile(np.float32(intr.fx) / d, repeat)              # px per m at each pixel's depth
+        self.sy = np.tile(np.float32(intr.fy) / d, repeat)
+        self.x = np.tile(xs.astype(np.float32) + np.float32(1.5), repeat)   # + 1 border, + 0.5 rounds
+        self.y = np.tile(ys.astype(np.float32) + np.float32(1.5), repeat)
+
+    def __call__(self, ox: np.ndarray, oy: np.ndarray, rows=slice(None)) -> np.ndarray:
+        """Depth m at offsets (ox, oy) m from pixels `rows` (ox, oy broadcast against them)."""
+        u = np.clip(self.x[rows] + self.sx[rows] * ox, 0.5, self.hi_x).astype(np.int32)
+        v = np.clip(self.y[rows] + self.sy[rows] * oy, 0.5, self.hi_y).astype(np.int32)
+        return self.pad[v * self.w2 + u]
 
 
 def features(depth: np.ndarray, intr: Intrinsics, ys: np.ndarray, xs: np.ndarray,
              offsets: np.ndarray) -> np.ndarray:
     """(N,F) float32 m clipped depth differences at pixels (ys, xs) (N,) of valid depth, for
     offsets (F,4) m. For training; `Forest.leaves` reads only what its nodes ask for."""
-    depth = np.asarray(depth, np.float32)
-    d = depth[ys, xs]
-    sx, sy = (intr.fx / d)[:, None], (intr.fy / d)[:, None]
-    y, x = ys[:, None], xs[:, None]
-    a = _read(depth, y, x, sx, sy, offsets[None, :, 0], offsets[None, :, 1])
-    b = _read(depth, y, x, sx, sy, offsets[None, :, 2], offsets[None, :, 3])
-    return np.clip(a - b, -CLIP_M, CLIP_M).astype(np.float32)
+    probe = _Probe(np.asarray(depth, np.float32), intr, ys, xs)
+    rows, off = (slice(None), None), offsets.astype(np.float32)
+    diff = probe(off[:, 0], off[:, 1], rows) - probe(off[:, 2], off[:, 3], rows)
+    return np.clip(diff, -CLIP_M, CLIP_M).astype(np.float32)
 
 
 @dataclass(frozen=True, eq=False)
@@ -96,32 +117,30 @@ class Forest:
     offsets: np.ndarray
 
     def __post_init__(self):
+        # the walk's tables: a leaf leads to itself both ways, so every pixel takes max_level steps
+        # with no masks; per node its offsets (4,) m and threshold (float32)
+        n = np.arange(len(self.feature))
+        inner = self.feature >= 0
+        f = np.maximum(self.feature, 0)
+        walk = {"left": np.where(inner, n + 1, n).astype(np.int32),
+                "right": np.where(inner, self.right, n).astype(np.int32),
+                "thr": np.where(inner, self.threshold, 0).astype(np.float32),
+                "off": [np.where(inner, self.offsets[f, k], 0).astype(np.float32) for k in range(4)]}
+        object.__setattr__(self, "_walk", walk)
         object.__setattr__(self, "max_level", _tree_depth(self))   # deepest leaf: the steps a walk takes
 
     def leaves(self, depth: np.ndarray, intr: Intrinsics, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
         """(T,N) leaf node reached by each pixel (ys, xs) (N,) of valid depth in each tree."""
-        depth = np.asarray(depth, np.float32)
-        n = len(ys)
-        node = np.repeat(self.roots.astype(np.intp), n)                    # (T·N,)
-        pix = np.tile(np.arange(n), len(self.roots))
-        d = depth[ys, xs]
-        sx, sy = (intr.fx / d).astype(np.float32), (intr.fy / d).astype(np.float32)
-        active = np.arange(len(node))
-        for _ in range(self.max_level + 1):
-            f = self.feature[node[active]]
-            active = active[f >= 0]
-            if not len(active):
-                break
-            nd = node[active]
-            f = self.feature[nd]
-            p = pix[active]
-            off = self.offsets[f]                                          # (A,4)
-            y, x, a_sx, a_sy = ys[p], xs[p], sx[p], sy[p]
-            a = _read(depth, y, x, a_sx, a_sy, off[:, 0], off[:, 1])
-            b = _read(depth, y, x, a_sx, a_sy, off[:, 2], off[:, 3])
-            val = np.clip(a - b, -CLIP_M, CLIP_M)
-            node[active] = np.where(val <= self.threshold[nd], nd + 1, self.right[nd])
-        return node.reshape(len(self.roots), n)
+        t = len(self.roots)
+        probe = _Probe(np.asarray(depth, np.float32), intr, ys, xs, repeat=t)
+        node = np.repeat(self.roots.astype(np.int32), len(ys))          # (T·N,)
+        wk = self._walk
+        ux, uy, vx, vy = wk["off"]
+        for _ in range(self.max_level):
+            # unclipped: every threshold lies within ±CLIP_M, so the comparison is the same
+            val = probe(ux[node], uy[node]) - probe(vx[node], vy[node])
+            node = np.where(val <= wk["thr"][node], wk["left"][node], wk["right"][node])
+        return node.reshape(t, len(ys))
 
     def leaves_from_features(self, X: np.ndarray) -> np.ndarray:
         """(T,N) leaf node of each row of X (N,F) in each tree (training, scoring)."""
@@ -149,13 +168,14 @@ class Forest:
                             right=self.right.astype(np.int32), leaf=self.leaf.astype(np.int32), dist=q,
                             roots=self.roots.astype(np.int32), offsets=self.offsets.astype(np.float32),
                             meta=json.dumps({"parts": PARTS, "clip_m": CLIP_M, "background_m": BACKGROUND_M,
-                                             **(meta or {})}))
+                                             "fill_px": FILL_PX, **(meta or {})}))
 
     @classmethod
     def load(cls, path) -> tuple["Forest", dict]:
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
-            if tuple(meta["parts"]) != PARTS or meta["clip_m"] != CLIP_M or meta["background_m"] != BACKGROUND_M:
+            if (tuple(meta["parts"]) != PARTS or meta["clip_m"] != CLIP_M or meta["background_m"] != BACKGROUND_M
+                    or meta.get("fill_px", 0) != FILL_PX):
                 raise ValueError(f"{path}: trained for other parts or feature constants ({meta['parts']})")
             dist = z["dist"].astype(np.float32)
             dist /= np.maximum(dist.sum(1, keepdims=True), 1e-6)

@@ -12,8 +12,8 @@ shape seeds 11-13, no eval_motions.py motion, no seed of its takes):
   scenes keep their own palm placement (scenes.scene_poses) turned and moved a little;
 - all ten scenes (synth/scenes.py), the real-sensor artefacts (real_sensor.py) with their
   strengths drawn per frame, 320x240 and 640x480.
-Per frame up to `--per-class` pixels of each part are drawn ('other' mostly within 0.3 m of
-the hand, where it matters), then every class is cut to the rarest class's count (balanced).
+Per frame up to `--per-class` pixels of each part are drawn ('other' mostly within 0.15-0.3 m
+of the hand, where it matters), then every class is cut to the rarest class's count (balanced).
 OpenCV's random trees (cv2.ml.RTrees) are trained on the features; their nodes are read
 from the saved model, and each leaf's class distribution is counted from the training
 pixels that reach it (Shotton et al.: a distribution per leaf, not one vote).
@@ -80,19 +80,22 @@ def random_sensor(rng: np.random.Generator) -> RealSensorModel:
 
 def sample_pixels(depth: np.ndarray, labels: np.ndarray, intr: Intrinsics, centre: np.ndarray,
                   per_class: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """(ys, xs) (N,) of up to per_class valid pixels of each part; 'other' 80 % from within
-    0.3 m of `centre` (3,) m (the hand's keypoint mean), 20 % from anywhere."""
+    """(ys, xs) (N,) of up to per_class valid pixels of each part; 'other' half from within
+    0.15 m of `centre` (3,) m (the hand's keypoint mean: a held object, clutter, the torso
+    just behind), 30 % within 0.3 m, 20 % from anywhere."""
     valid = (depth > 0) & (labels >= 0)
     ys, xs = np.nonzero(valid)
     lab = labels[ys, xs]
     z = depth[ys, xs]
-    pts = np.stack([(xs - intr.cx) / intr.fx * z, (ys - intr.cy) / intr.fy * z, z], 1)
-    near = np.linalg.norm(pts - centre, axis=1) < 0.3
+    dist = np.linalg.norm(np.stack([(xs - intr.cx) / intr.fx * z, (ys - intr.cy) / intr.fy * z, z], 1) - centre,
+                          axis=1)
     picks = []
     for k in range(len(PARTS)):
         if k == 0:
-            pools = [(np.nonzero((lab == 0) & near)[0], int(per_class * 0.8)),
-                     (np.nonzero(lab == 0)[0], per_class - int(per_class * 0.8))]
+            n_near, n_mid = int(per_class * 0.5), int(per_class * 0.3)
+            pools = [(np.nonzero((lab == 0) & (dist < 0.15))[0], n_near),
+                     (np.nonzero((lab == 0) & (dist < 0.3))[0], n_mid),
+                     (np.nonzero(lab == 0)[0], per_class - n_near - n_mid)]
         else:
             pools = [(np.nonzero(lab == k)[0], per_class)]
         for pool, n in pools:
@@ -188,7 +191,7 @@ def _right_children(levels: np.ndarray, feature: np.ndarray) -> np.ndarray:
     return right
 
 
-def train(out: Path, frames: int = 2400, hands: tuple = hand_specs(8), trees: int = 4, max_depth: int = 18,
+def train(out: Path, frames: int = 3000, hands: tuple = hand_specs(8), trees: int = 5, max_depth: int = 18,
           n_features: int = 200, per_class: int = 60, min_samples: int = 20, active_vars: int = 30,
           seed: int = 0, log=print) -> Path:
     """Render, train, write the model to `out` (.npz); returns the path."""
@@ -227,9 +230,9 @@ def train(out: Path, frames: int = 2400, hands: tuple = hand_specs(8), trees: in
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, default=DEFAULT_PATH)
-    ap.add_argument("--frames", type=int, default=2400)
+    ap.add_argument("--frames", type=int, default=3000)
     ap.add_argument("--shapes", type=int, default=8, help="varied shapes from seed 1000 (each both sides)")
-    ap.add_argument("--trees", type=int, default=4)
+    ap.add_argument("--trees", type=int, default=5)
     ap.add_argument("--depth", type=int, default=18)
     ap.add_argument("--features", type=int, default=200)
     ap.add_argument("--per-class", type=int, default=60)

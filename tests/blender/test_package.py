@@ -43,6 +43,8 @@ ext = __import__("bl_ext.user_default.smd_handcap.smd_handcap.io.take", fromlist
 for sample in sys.argv[-3:-1]:
     t = ext.Take.open(sample)
     assert t.read(0).max() > 3.0, sample
+parts = __import__("bl_ext.user_default.smd_handcap.smd_handcap.depth.parts", fromlist=["PartClassifier"])
+assert len(parts.PartClassifier.load().forest.roots) > 0      # the shipped model, read from the zip
 '''
 
 
@@ -85,6 +87,7 @@ def test_zip_holds_the_addon_and_wheels_but_no_tests(built_zip):
     names = zipfile.ZipFile(built_zip).namelist()
     assert "__init__.py" in names and "blender_manifest.toml" in names
     assert "operators/solve.py" in names and "smd_handcap/io/take.py" in names
+    assert "smd_handcap/data/parts_forest.npz" in names          # the hand-part classifier's model
     for banned in ("tests/", "bench/", "tools/", ".git", ".venv/", "build/"):
         assert not any(n.startswith(banned) for n in names), banned
     wheels = [n for n in names if n.startswith("wheels/")]

@@ -1,0 +1,254 @@
+"""The hand-part classifier (depth/parts.py, issue 17 item 3) measured.
+
+    .venv/bin/python -m bench.parts_bench                   # both splits, 320x240 and 640x480; real overlays
+    .venv/bin/python -m bench.parts_bench --quick           # the report split at 320x240, every 3rd frame
+    .venv/bin/python -m bench.parts_bench --model X.npz     # another model file
+
+Frames: every take of a split (eval/splits.py: one per scene, 30 frames) rendered with part
+labels (synth/part_labels.py), the sensor's artefacts drawn as the evaluation's takes draw
+them (RealSensorModel, the take's seed). The report split (left WebXR hand, shapes 11-13,
+eval_motions.py, seeds from 100) is never trained on (synth/train_parts.py); the tuning
+split's hands were (other poses, seeds and orientations), for comparison.
+Pixels classified: the nearest blob (track/init.nearest_blob), as the start would pass it.
+
+Columns: acc = pixel accuracy over the blob's pixels, fa/pa/th/fi = recall of forearm / palm /
+thumb / fingers pixels, palm / thumb / fing = centre errors mm: `kp` against keypoint centres
+(palm: wrist and the four MCPs; thumb: its MCP, IP and tip; fingers: the long fingers' PIP,
+DIP and tip), `surf` against the mean of the part's truly labelled visible points; miss = %
+frames a part (palm, thumb, fingers) is not found; side = % frames whose thumb side
+(parts.thumb_side, the thumb centre's side of the palm→fingers axis in the image) is right,
+of the frames where the true side is clear (|sine| > 0.25; a thumb centre on the axis is
+neither); ms = predict per frame (one core), px = pixels classified.
+Real frames (tests/assets/realdata/sr305): colour overlays to build/parts_overlays/.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from smd_handcap.depth.camera import Intrinsics  # noqa: E402
+from smd_handcap.depth.parts import PARTS, PartClassifier, part_centres, thumb_side  # noqa: E402
+from smd_handcap.eval.splits import split_specs  # noqa: E402
+from smd_handcap.io.take import Take  # noqa: E402
+from smd_handcap.model import dofs  # noqa: E402
+from smd_handcap.synth.eval_motions import any_motion_params  # noqa: E402
+from smd_handcap.synth.part_labels import labelled_frame  # noqa: E402
+from smd_handcap.synth.real_sensor import RealSensorModel  # noqa: E402
+from smd_handcap.synth.scene_takes import make_hand  # noqa: E402
+from smd_handcap.synth.scenes import SceneTake, scene_poses  # noqa: E402
+from smd_handcap.track.init import nearest_blob  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+ASSETS = REPO / "tests" / "assets" / "webxr-generic-hand"
+REAL = REPO / "tests" / "assets" / "realdata" / "sr305"
+OVERLAYS = REPO / "build" / "parts_overlays"
+_K = dofs.KEYPOINT_NAMES
+KP_CENTRES = {
+    "palm": [0] + [_K.index(f"{f}_mcp") for f in dofs.FINGERS],
+    "thumb": [_K.index(f"thumb_{j}") for j in ("mcp", "ip", "tip")],
+    "fingers": [_K.index(f"{f}_{j}") for f in dofs.FINGERS for j in ("pip", "dip", "tip")],
+}
+COLOURS = np.array([(90, 90, 90), (0, 140, 255), (60, 200, 60), (255, 60, 200), (255, 200, 0)], np.uint8)  # BGR
+CLEAR_SIDE = 0.25
+
+
+def split_frames(split: str, width: int, height: int, step: int = 1):
+    """Yield (spec, i, depth (H,W) m with the sensor's artefacts, labels (H,W) int8, keypoints
+    (21,3) m, intr) for every `step`-th frame of each take of `split`."""
+    intr = Intrinsics.default(width, height)
+    for spec in split_specs(split):
+        hand = make_hand(spec.hand, ASSETS)
+        params = scene_poses(spec.scene, any_motion_params(spec.motion, spec.frames, intr.fps))
+        take = SceneTake(spec.scene, hand, params, intr, seed=spec.seed)
+        sensor, rng = RealSensorModel(), np.random.default_rng(spec.seed)
+        for i in range(len(take)):
+            clean, labels = labelled_frame(take, i)
+            depth = sensor.apply(clean, rng, intr.fx)          # every frame: the take's own draws
+            if i % step == 0:
+                yield spec, i, depth, labels, take.keypoints[i], intr
+
+
+def points(depth, intr, ys, xs):
+    z = depth[ys, xs].astype(np.float64)
+    return np.stack([(xs - intr.cx) / intr.fx * z, (ys - intr.cy) / intr.fy * z, z], 1)
+
+
+def score_frame(clf, depth, labels, kp, intr):
+    """One frame's numbers: confusion (P,P) counts over the blob, centre errors mm, side."""
+    mask = nearest_blob(depth)
+    t0 = time.perf_counter()
+    pred, probs = clf.predict(depth, intr, mask)
+    ms = (time.perf_counter() - t0) * 1000
+    c = part_centres(depth, intr, probs, mask)
+    sel = (pred >= 0) & (labels >= 0)
+    conf = np.zeros((len(PARTS), len(PARTS)), np.int64)
+    np.add.at(conf, (labels[sel], pred[sel]), 1)
+    row = {"conf": conf, "ms": ms, "px": int((pred >= 0).sum())}
+    valid = (depth > 0) & mask
+    for part, idx in KP_CENTRES.items():
+        ys, xs = np.nonzero(valid & (labels == PARTS.index(part)))
+        surf = points(depth, intr, ys, xs).mean(0) if len(ys) >= 10 else None
+        got = c[part]
+        row[f"{part}_kp"] = np.nan if got is None else 1000 * np.linalg.norm(got - kp[idx].mean(0))
+        row[f"{part}_surf"] = np.nan if (got is None or surf is None) else 1000 * np.linalg.norm(got - surf)
+        row[f"{part}_miss"] = got is None
+        row[f"{part}_gap"] = np.nan if surf is None else 1000 * np.linalg.norm(surf - kp[idx].mean(0))
+    true_side = thumb_side(*(kp[KP_CENTRES[p]].mean(0) for p in ("palm", "fingers", "thumb")))
+    row["side_clear"] = abs(true_side) > CLEAR_SIDE
+    row["side_ok"] = np.sign(c["thumb_side"]) == np.sign(true_side)
+    return row
+
+
+def summarise(rows) -> dict:
+    conf = sum(r["conf"] for r in rows)
+    rec = np.diag(conf) / np.maximum(conf.sum(1), 1)
+    out = {"n": len(rows), "acc": 100 * np.trace(conf) / max(conf.sum(), 1),
+           **{p: 100 * rec[k] for k, p in enumerate(PARTS)},
+           "ms": float(np.median([r["ms"] for r in rows])), "px": float(np.median([r["px"] for r in rows]))}
+    for part in KP_CENTRES:
+        for kind in ("kp", "surf"):
+            out[f"{part}_{kind}"] = float(np.nanmedian([r[f"{part}_{kind}"] for r in rows]))
+        out[f"{part}_miss"] = 100 * np.mean([r[f"{part}_miss"] for r in rows])
+        out[f"{part}_gap"] = float(np.nanmedian([r[f"{part}_gap"] for r in rows]))
+    clear = [r for r in rows if r["side_clear"]]
+    out["side"] = 100 * np.mean([r["side_ok"] for r in clear]) if clear else np.nan
+    out["side_n"] = len(clear)
+    out["conf"] = conf
+    return out
+
+
+HEADER = (f"{'':14s} {'n':>3s} {'acc':>5s} {'oth':>5s} {'fa':>5s} {'pa':>5s} {'th':>5s} {'fi':>5s} | "
+          f"{'palm kp/surf':>12s} {'thumb kp/surf':>13s} {'fing kp/surf':>12s} | {'miss p/t/f':>11s} "
+          f"{'side':>9s} | {'ms':>5s} {'px':>6s}")
+
+
+def line(name, s) -> str:
+    miss = "/".join(f"{s[p + '_miss']:.0f}" for p in KP_CENTRES)
+    return (f"{name:14s} {s['n']:3d} {s['acc']:5.1f} {s['other']:5.1f} {s['forearm']:5.1f} {s['palm']:5.1f} "
+            f"{s['thumb']:5.1f} {s['fingers']:5.1f} | {s['palm_kp']:5.0f}/{s['palm_surf']:<6.0f} "
+            f"{s['thumb_kp']:6.0f}/{s['thumb_surf']:<6.0f} {s['fingers_kp']:5.0f}/{s['fingers_surf']:<6.0f} | "
+            f"{miss:>11s} {s['side']:5.0f}%/{s['side_n']:<3d}| {s['ms']:5.1f} {s['px']:6.0f}")
+
+
+def bench_split(clf, split, width, height, step, log=print) -> dict:
+    rows: dict[str, list] = {}
+    for spec, _, depth, labels, kp, intr in split_frames(split, width, height, step):
+        rows.setdefault(spec.scene, []).append(score_frame(clf, depth, labels, kp, intr))
+    log(f"\n{split} split, {width}x{height} (errors mm, medians over frames)")
+    log(HEADER)
+    every = [r for rs in rows.values() for r in rs]
+    for scene, rs in rows.items():
+        log(line(scene, summarise(rs)))
+    total = summarise(every)
+    log(line("ALL", total))
+    log("for scale, the true surface centre's distance to the keypoint centre (mm): " + ", ".join(
+        f"{p} {total[p + '_gap']:.0f}" for p in KP_CENTRES))
+    conf = total["conf"]
+    log("confusion (rows true, columns predicted, % of the row): " + " ".join(f"{p:>8s}" for p in PARTS))
+    for k, p in enumerate(PARTS):
+        log(f"{'':47s}{p:>8s} " + " ".join(f"{100 * v / max(conf[k].sum(), 1):8.1f}" for v in conf[k]))
+    return total
+
+
+def timing(clf, log=print, reps: int = 20) -> None:
+    """ms of predict (+ part_centres) on one 320x240 report frame's blob and on hand-sized regions."""
+    spec, _, depth, labels, kp, intr = next(split_frames("report", 320, 240))
+    blob = nearest_blob(depth)
+    hand = cv2.dilate(((labels >= 1) & (depth > 0)).astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    for name, mask, stride in (("nearest blob", blob, 1), ("hand+forearm", hand, 1), ("hand+forearm", hand, 2)):
+        for _ in range(2):
+            clf.predict(depth, intr, mask, stride)
+        t = []
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            _, probs = clf.predict(depth, intr, mask, stride)
+            t1 = time.perf_counter()
+            part_centres(depth, intr, probs, mask)
+            t.append((t1 - t0, time.perf_counter() - t1))
+        t = 1000 * np.median(np.array(t), 0)
+        log(f"  {name:13s} stride {stride}: {int((mask & (depth > 0))[::stride, ::stride].sum()):6d} px  "
+            f"predict {t[0]:5.1f} ms  part_centres {t[1]:4.1f} ms")
+
+
+def overlay(depth, labels, centres, intr, scale: int = 1) -> np.ndarray:
+    """(H,W,3) uint8 BGR: grey depth, labelled pixels in their part's colour, centres as dots."""
+    valid = depth > 0
+    grey = np.zeros(depth.shape, np.uint8)
+    if valid.any():
+        lo, hi = np.percentile(depth[valid], [1, 99])
+        grey[valid] = (255 - 200 * np.clip((depth[valid] - lo) / max(hi - lo, 1e-6), 0, 1)).astype(np.uint8)
+    img = np.repeat(grey[..., None], 3, 2)
+    lab = labels >= 0
+    img[lab] = (0.35 * img[lab] + 0.65 * COLOURS[labels[lab]]).astype(np.uint8)
+    for k, part in enumerate(PARTS):
+        c = centres.get(part) if part != "other" else None
+        if c is not None:
+            u, v = intr.fx * c[0] / c[2] + intr.cx, intr.fy * c[1] / c[2] + intr.cy
+            cv2.circle(img, (int(round(u)), int(round(v))), 6, (255, 255, 255), -1)
+            cv2.circle(img, (int(round(u)), int(round(v))), 4, tuple(int(x) for x in COLOURS[k]), -1)
+    return img
+
+
+def real_overlays(clf, log=print) -> None:
+    """Both SR305 takes: per frame [nearest blob classified | whole image classified] to OVERLAYS."""
+    OVERLAYS.mkdir(parents=True, exist_ok=True)
+    for folder in sorted(p for p in REAL.iterdir() if p.is_dir()):
+        take = Take.open(folder)
+        intr = take.intrinsics
+        for i in range(len(take)):
+            depth = take.read(i)
+            blob = nearest_blob(depth)
+            t0 = time.perf_counter()
+            lab, probs = clf.predict(depth, intr, blob)
+            ms = 1000 * (time.perf_counter() - t0)
+            c = part_centres(depth, intr, probs, blob)
+            lab_all, probs_all = clf.predict(depth, intr, None, stride=1)
+            img = np.concatenate([overlay(depth, lab, c, intr), overlay(depth, lab_all, {}, intr)], 1)
+            side = c["thumb_side"]
+            txt = (f"{folder.name} #{i}  thumb side {side:+.2f} -> palm "
+                   f"{'to camera' if side > 0 else 'away' if side < 0 else '?'} (right hand)  {ms:.0f} ms")
+            cv2.putText(img, txt, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
+            cv2.imwrite(str(OVERLAYS / f"{folder.name}_{i:02d}.png"), img)
+            counts = np.bincount(lab[lab >= 0], minlength=len(PARTS))
+            log(f"  {folder.name} #{i}: blob px {int(blob.sum())}, " + ", ".join(
+                f"{p} {100 * n / max(counts.sum(), 1):.0f}%" for p, n in zip(PARTS, counts)) +
+                f"; thumb side {side:+.2f}; {ms:.0f} ms")
+    log(f"overlays in {OVERLAYS}")
+
+
+def main(argv=None) -> int:
+    cv2.setNumThreads(1)
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--model", type=Path, default=None)
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--no-real", action="store_true")
+    a = ap.parse_args(argv)
+    clf = PartClassifier.load(a.model)
+    m = clf.meta
+    print(f"model: {a.model or 'shipped'}; {len(clf.forest.roots)} trees, {len(clf.forest.feature)} nodes, depth "
+          f"{clf.forest.max_level}, {len(clf.forest.offsets)} features; trained on {m.get('frames')} frames, "
+          f"{len(m.get('hands', []))} hands")
+    if a.quick:
+        bench_split(clf, "report", 320, 240, 3)
+    else:
+        for split in ("report", "tuning"):
+            bench_split(clf, split, 320, 240, 1)
+        bench_split(clf, "report", 640, 480, 2)
+        print("\npredict timing, 320x240, one core:")
+        timing(clf)
+    if not a.no_real:
+        print("\nreal frames (SR305, right hand, no ground truth):")
+        real_overlays(clf)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,199 @@
+"""The hand-part classifier (depth/parts.py), its labels (synth/part_labels.py) and its
+trainer (synth/train_parts.py). Frames are rendered fresh with the left WebXR hand, which the
+shipped model never saw (synth/train_parts.py trains on the right one)."""
+import re
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from smd_handcap.depth.camera import Intrinsics
+from smd_handcap.depth.parts import (
+    PART_INDEX,
+    PARTS,
+    PartClassifier,
+    features,
+    palm_towards_camera,
+    part_centres,
+    random_offsets,
+    thumb_side,
+)
+from smd_handcap.model import dofs
+from smd_handcap.synth import train_parts
+from smd_handcap.synth.eval_motions import any_motion_params
+from smd_handcap.synth.part_labels import hand_triangle_parts, labelled_frame
+from smd_handcap.synth.real_sensor import RealSensorModel
+from smd_handcap.synth.scene_takes import make_hand
+from smd_handcap.synth.scenes import SceneTake
+from smd_handcap.track.init import nearest_blob
+
+ASSETS = Path(__file__).resolve().parents[1] / "assets" / "webxr-generic-hand"
+INTR = Intrinsics.default(320, 240)
+_P = dofs.PARAM_INDEX
+_K = dofs.KEYPOINT_NAMES
+PALM = [0] + [_K.index(f"{f}_mcp") for f in dofs.FINGERS]
+THUMB = [_K.index(f"thumb_{j}") for j in ("mcp", "ip", "tip")]
+FINGERS = [_K.index(f"{f}_{j}") for f in dofs.FINGERS for j in ("pip", "dip", "tip")]
+
+
+@pytest.fixture(scope="module")
+def clf():
+    return PartClassifier.load()
+
+
+def pose(z=0.5, back=False, roll=0.0, motion="spread", frame=0):
+    """(1,26) an eval motion's frame, fingers up, the palm (or the back) to the camera."""
+    p = any_motion_params(motion, frame + 1)[frame:frame + 1].copy()
+    p[0, dofs.TRANSLATION] = (0.0, 0.0, z)
+    p[0, dofs.ROTATION] = (roll, np.deg2rad(-10), np.pi if back else 0.0)
+    return dofs.constrain(p)
+
+
+def render(hand, params, intr=INTR, scene="plain", sensor_seed=None):
+    take = SceneTake(scene, make_hand(hand, ASSETS), params, intr, seed=7)
+    clean, labels = labelled_frame(take, 0)
+    depth = clean if sensor_seed is None else RealSensorModel().apply(clean, np.random.default_rng(sensor_seed),
+                                                                       intr.fx)
+    return take, depth, labels
+
+
+def test_labels_give_every_surface_its_part_and_keep_the_frame():
+    take, depth, labels = render("webxr:left", pose(), scene="body")
+    frame_depth, hand_mask = take.frame(0)
+    np.testing.assert_array_equal(depth, frame_depth)
+    assert set(np.unique(labels[hand_mask])) == {PART_INDEX["palm"], PART_INDEX["thumb"], PART_INDEX["fingers"]}
+    assert np.all(labels[~hand_mask & (depth > 0)] <= PART_INDEX["forearm"])
+    assert (labels == PART_INDEX["forearm"]).sum() > 300 and (labels == PART_INDEX["other"]).sum() > 1000
+    assert np.all((labels >= 0) == (depth > 0))
+    # the thumb's triangles are the thumb's bones' (its metacarpal included)
+    model = take.hand.model
+    parts = hand_triangle_parts(model)
+    thumb = np.isin(model.triangle_part(), [dofs.BONE_INDEX[f"thumb{k}"] for k in (1, 2, 3)])
+    np.testing.assert_array_equal(parts == PART_INDEX["thumb"], thumb)
+
+
+def test_shipped_model_labels_an_unseen_hand(clf):
+    params = pose(0.45, motion="pinch", frame=10)
+    take, depth, labels = render("webxr:left", params, sensor_seed=3)
+    mask = nearest_blob(depth)
+    pred, probs = clf.predict(depth, INTR, mask)
+    hand = mask & (labels >= PART_INDEX["palm"])
+    assert hand.sum() > 1000
+    assert np.mean(pred[hand] == labels[hand]) > 0.75
+    arm = mask & (labels == PART_INDEX["forearm"])
+    assert np.mean(pred[arm] == labels[arm]) > 0.7
+    assert np.all((pred >= 0) == (mask & (depth > 0)))
+    np.testing.assert_allclose(probs[pred >= 0].sum(-1), 1.0, atol=1e-4)
+    c = part_centres(depth, INTR, probs, mask)
+    kp = take.keypoints[0]
+    assert np.linalg.norm(c["palm"] - kp[PALM].mean(0)) < 0.03
+    assert np.linalg.norm(c["fingers"] - kp[FINGERS].mean(0)) < 0.04
+    assert c["hand_axis"] @ (kp[FINGERS].mean(0) - kp[PALM].mean(0)) > 0
+
+
+@pytest.mark.parametrize("hand", ["webxr:left", "webxr:right"])
+@pytest.mark.parametrize("back", [False, True])
+def test_thumb_side_tells_palm_from_back(clf, hand, back):
+    params = pose(0.45, back=back, roll=0.5)
+    take, depth, labels = render(hand, params, sensor_seed=1)
+    kp = take.keypoints[0]
+    truth = thumb_side(kp[PALM].mean(0), kp[FINGERS].mean(0), kp[THUMB].mean(0))
+    assert abs(truth) > 0.3                          # a pose whose thumb is clearly to one side
+    assert palm_towards_camera(take.hand.side, truth) is (not back)
+    mask = nearest_blob(depth)
+    _, probs = clf.predict(depth, INTR, mask)
+    got = part_centres(depth, INTR, probs, mask)["thumb_side"]
+    assert np.sign(got) == np.sign(truth)
+    assert palm_towards_camera(take.hand.side, got) is (not back)
+
+
+def test_labels_do_not_depend_on_the_distance(clf):
+    """The hand at 0.4 m and at 0.7 m (0.57x the size in the image): a pixel of the far render
+    and the near render's pixel at the same point of the hand mostly get the same label."""
+    near_take, near, _ = render("webxr:left", pose(0.4, motion="count", frame=40))
+    far_take, far, _ = render("webxr:left", pose(0.7, motion="count", frame=40))
+    ln, _ = clf.predict(near, INTR, nearest_blob(near))
+    lf, _ = clf.predict(far, INTR, nearest_blob(far))
+    ys, xs = np.nonzero((lf >= PART_INDEX["palm"]))
+    z = far[ys, xs] - 0.3                            # the same surface point, 0.3 m nearer
+    u = np.rint((xs - INTR.cx) * z / far[ys, xs] + INTR.cx).astype(int)
+    v = np.rint((ys - INTR.cy) * z / far[ys, xs] + INTR.cy).astype(int)
+    assert len(ys) > 500
+    assert np.mean(ln[v, u] == lf[ys, xs]) > 0.8
+    # and pixel-sized offsets would not do: the far hand is a smaller blob, labelled alike
+    share = [np.bincount(lab[lab >= PART_INDEX["palm"]], minlength=len(PARTS))[2:] for lab in (ln, lf)]
+    np.testing.assert_allclose(share[0] / share[0].sum(), share[1] / share[1].sum(), atol=0.08)
+
+
+def test_walk_and_feature_matrix_agree(clf):
+    _, depth, _ = render("webxr:left", pose(0.35, back=True), sensor_seed=5)
+    ys, xs = np.nonzero(nearest_blob(depth))
+    f = clf.forest
+    np.testing.assert_array_equal(f.leaves(depth, INTR, ys, xs),
+                                  f.leaves_from_features(features(depth, INTR, ys, xs, f.offsets)))
+
+
+def test_features_read_background_off_the_image_and_on_holes():
+    depth = np.full((20, 30), 0.5, np.float32)
+    depth[10, 20] = 0.0
+    intr = Intrinsics.default(30, 20)
+    off = np.array([[1.0, 0, 0, 0], [0, 0, 0, 0], [(20 - 15) * 0.5 / intr.fx, 0, 0, 0]], np.float32)
+    f = features(depth, intr, np.array([10]), np.array([15]), off)[0]
+    np.testing.assert_allclose(f, [0.3, 0.0, 0.3])   # off the image, itself, the hole: clipped background
+
+
+@pytest.mark.parametrize("case", ["zeros", "nan", "empty_mask", "few"])
+def test_invalid_input_gives_empty_output(clf, case):
+    depth = np.zeros((240, 320), np.float32)
+    mask = None
+    if case == "nan":
+        depth[:] = np.nan
+    if case == "empty_mask":
+        depth[:] = 0.5
+        mask = np.zeros(depth.shape, bool)
+    if case == "few":
+        depth[100:102, 100:103] = 0.5
+    labels, probs = clf.predict(depth, INTR, mask)
+    assert labels.shape == (240, 320) and probs.shape == (240, 320, len(PARTS))
+    if case != "few":
+        assert np.all(labels == -1) and not probs.any()
+    c = part_centres(depth, INTR, probs, mask)
+    assert all(c[p] is None for p in ("palm", "thumb", "fingers", "forearm"))
+    assert c["hand_axis"] is None and c["thumb_side"] == 0.0
+
+
+def test_stride_classifies_every_other_pixel(clf):
+    _, depth, _ = render("webxr:left", pose())
+    mask = nearest_blob(depth)
+    full, _ = clf.predict(depth, INTR, mask)
+    half, _ = clf.predict(depth, INTR, mask, stride=2)
+    np.testing.assert_array_equal(half[::2, ::2], full[::2, ::2])
+    assert np.all(half[1::2] == -1) and np.all(half[:, 1::2] == -1)
+
+
+def test_forest_nodes_are_read_as_opencv_walks_them(tmp_path):
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(600, 6)).astype(np.float32)
+    y = ((X[:, 0] > 0.3) + 2 * (X[:, 2] * X[:, 1] > 0)).astype(np.int32)
+    rt = cv2.ml.RTrees_create()
+    rt.setMaxDepth(7)
+    rt.setMinSampleCount(4)
+    rt.setTermCriteria((cv2.TERM_CRITERIA_MAX_ITER, 1, 0))
+    rt.train(X, cv2.ml.ROW_SAMPLE, y)
+    forest = train_parts.forest_from_rtrees(rt, random_offsets(6, rng), X, y)
+    rt.save(str(tmp_path / "t.yml"))
+    value = np.array([float(v) for v in re.findall(r"value:\s*(\S+)", (tmp_path / "t.yml").read_text())])
+    assert len(value) == len(forest.feature) and forest.max_level > 3
+    np.testing.assert_array_equal(value[forest.leaves_from_features(X)[0]], rt.predict(X)[1].ravel())
+
+
+def test_tiny_training_runs_and_its_model_predicts(tmp_path):
+    out = tmp_path / "tiny.npz"
+    assert train_parts.main(["--tiny", "--out", str(out)]) == 0
+    tiny = PartClassifier.load(out)
+    assert len(tiny.forest.roots) == 1 and tiny.meta["frames"] == 6
+    _, depth, _ = render("webxr:left", pose())
+    labels, probs = tiny.predict(depth, INTR, nearest_blob(depth))
+    assert (labels >= 0).sum() > 1000 and labels.max() < len(PARTS)
+    assert len(np.unique(labels[labels >= 0])) >= 3
