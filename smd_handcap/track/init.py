@@ -7,7 +7,9 @@ the blob (else where it leaves the image, else the lower end). One hand length
 from the far end is kept; the palm centre is the deepest point of that region's 2-D
 distance transform, its normal a plane fit around it, and the fingers point away from the
 arm. Hypotheses (palm or back of the hand towards the camera) are tried by the tracker and
-kept by residual.
+kept by residual. Where that fits doubtfully, `hand_regions` offers further places (the far
+end past where the region's surface goes on, the next surfaces), and the part classifier
+(`hand_share`) says how much of each is hand.
 """
 from __future__ import annotations
 
@@ -17,6 +19,7 @@ import cv2
 import numpy as np
 
 from ..depth.camera import Intrinsics
+from ..depth.parts import PART_INDEX, PartClassifier
 from ..depth.region import continued, surface_distance
 from ..model import dofs, kinematics
 from ..model.hand_model import HandModel, palm_normal
@@ -238,24 +241,20 @@ def estimate_from_region(depth, intr, hand_length, blob, cut) -> BlobEstimate | 
     return BlobEstimate(mask=mask, centre=centre, normal=normal, up=up, candidates=tuple(candidates))
 
 
-def outline_free(depth: np.ndarray, intr: Intrinsics, points: np.ndarray, step: float = 0.05) -> float:
-    """Share (0-1) of the pixels just outside the model's silhouette (`points (N,3)` m, camera
-    space: its surface samples) where the depth does not go on from the model's: background,
-    no depth, or a depth edge. A hand held out in the air is free all round but its wrist; a
-    hand fitted onto a larger surface (a patch of the torso, the forearm) is not."""
-    h, w = depth.shape
-    uv = np.rint(intr.project(points)).astype(int)
-    ok = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h) & (points[:, 2] > 0)
-    if ok.sum() < 10:
+def part_probs(depth: np.ndarray, intr: Intrinsics, hand_length: float) -> np.ndarray:
+    """(H,W,P) the part classifier's probabilities (depth/parts.py) over the surface the hand
+    may be on (`nearest_blob` DEEP_BLOB deep), every other pixel (the smoothing fills in)."""
+    blob = nearest_blob(depth, DEEP_BLOB)
+    return PartClassifier.load().predict(depth, intr, blob, stride=2)[1]
+
+
+def hand_share(probs: np.ndarray, mask: np.ndarray) -> float:
+    """Mean probability (0-1) of palm, thumb or fingers over `mask`'s classified pixels."""
+    sel = mask & (probs.max(-1) > 0)
+    if not sel.any():
         return 0.0
-    zmap = np.full((h, w), 1e3, np.float32)
-    np.minimum.at(zmap, (uv[ok, 1], uv[ok, 0]), points[ok, 2].astype(np.float32))
-    zmap = cv2.erode(zmap, np.ones((3, 3), np.uint8))            # splats closed into a silhouette
-    inside = zmap < 1e3
-    ring = cv2.dilate(inside.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool) & ~inside
-    z_model = cv2.erode(zmap, np.ones((9, 9), np.uint8))[ring]    # the model's depth next to it
-    d = depth[ring]
-    return float(np.mean((d <= 0) | (np.abs(d - z_model) > step))) if ring.any() else 0.0
+    hand = probs[..., [PART_INDEX[p] for p in ("palm", "thumb", "fingers")]].sum(-1)
+    return float(hand[sel].mean())
 
 
 def _rotation_from_pairs(a1, a2, b1, b2) -> np.ndarray:

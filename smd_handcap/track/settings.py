@@ -58,7 +58,8 @@ class InitSettings:
     retries: int = 2                  # while the best fit is doubtful, this many more get a long solve
     settle: int = 2                   # then solves on the pose's own segmentation (0: off)
     recover_fingers: bool = True      # after a loss, also try the last palm with digits curled / open
-    regions: int = 1                  # places the hand may be (init.hand_regions), tried while the fit is doubtful
+    regions: int = 4                  # places the hand may be (init.hand_regions), tried while the fit is doubtful
+    hand_share: float = 0.6           #   if the part classifier calls this much of the place hand
 
 
 @dataclass

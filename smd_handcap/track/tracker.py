@@ -67,6 +67,7 @@ class Tracker:
         self._start = None
         self._calibration_paused = False
         self._last_good = None      # (26,) the pose before the track was lost
+        self._parts = None          # (depth, part probabilities) of the frame last classified
         self._thumb_pose = None     # (26,) the last tracked pose with the thumb in sight
         self._doubt = 0             # doubtful frames in a row (see _second_opinion)
         self._doubt_needed = self.settings.doubt.frames
@@ -579,29 +580,51 @@ class Tracker:
                 self._last_good = None
                 return best[1], best[2], best[3]
         # the likeliest place first; if its fit is doubtful, the others too (a far end of the
-        # arm, another surface), the best kept by fit and by how free of more surface its
-        # outline is (any patch of a body fits a flat hand; a hand's outline is a depth edge)
-        best, total = None, 0
-        for est in init.estimates(depth, self.intr, self.hand_length * self.scale, self.settings.init.regions):
+        # arm, another surface) that the part classifier calls hand (any patch of a body, a
+        # box, fits a flat hand somehow), the best kept by fit over that share
+        s = self.settings.init
+        best, total, parts = None, 0, None
+        for k, est in enumerate(init.estimates(depth, self.intr, self.hand_length * self.scale, s.regions)):
+            share = 1.0
+            if k > 0:
+                parts = self._part_probs(depth)
+                share = init.hand_share(parts, est.mask)
+                if share < s.hand_share:
+                    continue
             got = self._initialise_on(depth, est)
             if got is None:
                 continue
             total += got[2]
-            if best is None and not self._is_doubtful(got[0]):
+            if k == 0 and not self._is_doubtful(got[0]):
                 return got[1], total, got[3]
-            score = self._place_score(depth, got[1], got[3], got[0])
+            if k == 0 and s.regions > 1:
+                share = init.hand_share(self._part_probs(depth), est.mask)
+            score = got[0].badness / max(share, 0.05)
             if best is None or score < best[0]:
                 best = (score, got)
         if best is None:
             return None, 0, None
         return best[1][1], total, best[1][3]
 
-    def _place_score(self, depth, p, problem, fit=None) -> float:
-        """Lower is likelier the hand: the fit's badness over how free of more surface the
-        model's outline at p is (`init.outline_free`)."""
-        fit = fit or problem.fit_report(p)
-        points = posed_pool(self.model, p, self.pool, self.scale)[0]
-        return fit.badness / max(init.outline_free(depth, self.intr, points), 0.05)
+    def _place_score(self, depth, p, problem) -> float:
+        """Lower is likelier the hand: the fit's badness at p over the share of its
+        segmentation's pixels the part classifier calls hand (`init.hand_share`)."""
+        share = init.hand_share(self._part_probs(depth), self._mask_of(problem.obs))
+        return problem.fit_report(p).badness / max(share, 0.05)
+
+    def _part_probs(self, depth) -> np.ndarray:
+        """`init.part_probs` of this frame, made once per frame."""
+        if self._parts is None or self._parts[0] is not depth:
+            self._parts = (depth, init.part_probs(depth, self.intr, self.hand_length * self.scale))
+        return self._parts[1]
+
+    @staticmethod
+    def _mask_of(obs) -> np.ndarray:
+        """(H,W) bool: an observation's hand pixels in the full frame."""
+        h, w = obs.valid.shape
+        full = np.zeros((obs.intr.height, obs.intr.width), bool)
+        full[obs.y0:obs.y0 + h, obs.x0:obs.x0 + w] = obs.valid
+        return full
 
     def _share_on(self, obs, p) -> float:
         """Share (0-1) of the model's surface samples at p that project onto `obs`'s hand pixels."""

@@ -85,14 +85,22 @@ def test_an_arm_nearest_the_camera_is_followed_to_its_hand(tmp_path):
     spec = TakeSpec("tuning", "body", "varied:1:right", "tap", 1, frames=5)
     path = write_eval_take(tmp_path / "take", spec, ASSETS)
     take, gt = Take.open(path), np.load(path / "gt.npz")
-    tracker = Tracker(default_hand("right"), take.intrinsics, TrackerSettings().changed(init__regions=4))
+    tracker = Tracker(default_hand("right"), take.intrinsics)
     depth = tracker._without_planes(take.read(0))
     hand = gt["hand_mask"][0] & (depth > 0)
     length = tracker.hand_length
     first, _ = init.hand_region(depth, take.intrinsics, length)
     assert (first & hand).sum() < 0.8 * hand.sum()          # the nearest points: arms, a palm's end
-    shares = [(r & hand).sum() / hand.sum() for r, _ in init.hand_regions(depth, take.intrinsics, length, 4)]
-    assert max(shares) > 0.9
+    regions = [r for r, _ in init.hand_regions(depth, take.intrinsics, length, 4)]
+    on_hand = np.array([(r & hand).sum() / hand.sum() for r in regions])
+    assert on_hand.max() > 0.9
+    # the part classifier tells the hand from the patches of body, which fit a flat hand too
+    parts = init.part_probs(depth, take.intrinsics, length)
+    said = np.array([init.hand_share(parts, r) for r in regions])
+    assert said[np.argmax(on_hand)] > 0.6 and np.all(said[on_hand < 0.05] < 0.3)
     r = tracker.track(take.read(0))
     assert not r.lost
+    off = Tracker(default_hand("right"), take.intrinsics, TrackerSettings().changed(init__regions=1))
+    r1 = off.track(take.read(0))
+    assert r1.lost or np.linalg.norm(r1.keypoints - gt["keypoints"][0], axis=1).mean() > 0.05   # one place only
     assert np.linalg.norm(r.keypoints - gt["keypoints"][0], axis=1).mean() < 0.025
