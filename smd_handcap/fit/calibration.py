@@ -17,6 +17,7 @@ import numpy as np
 
 from ..model import dofs, kinematics
 from ..model.hand_model import HandModel
+from ..model.shape import Shape
 from .objective import DepthProblem, residuals
 from .sampling import SurfacePool, posed_pool
 
@@ -180,11 +181,12 @@ DIGIT_LIMITS = (0.85, 1.15)     # a digit's length relative to the (globally sca
 
 
 def refine_digits(problem: DepthProblem, p: np.ndarray, digit_scale: dict, base: HandModel,
-                  base_pool: SurfacePool, iterations: int = 6):
+                  base_pool: SurfacePool, iterations: int = 6, shape: Shape | None = None):
     """(digit_scale, params) after damped Gauss-Newton on the pose and each digit's length
     together, the data pairs and visibility made anew at every iteration (a lengthening
     finger takes up the hand pixels beyond its old tip). `problem`'s model and pool are
-    `base` and `base_pool` stretched by `digit_scale`; they are put back.
+    `base` and `base_pool` (reshaped by `shape`, model/shape.py) stretched by `digit_scale`;
+    they are put back.
     A digit's length moves every point on it away from its base (posed), so its Jacobian
     column is share × (x − base) / length. Known limit: a digit longer than the model's
     stops short where a longer neighbour takes its tip's pixels (docs/tuning.md)."""
@@ -193,7 +195,7 @@ def refine_digits(problem: DepthProblem, p: np.ndarray, digit_scale: dict, base:
     pose = np.array(p, float)
     scale = problem.scale
     for _ in range(iterations):
-        model, pool = base.scaled(1.0, ds), base_pool.stretched(base, ds)
+        model, pool = base.scaled(1.0, ds, shape), base_pool.stretched(base, ds, shape)
         problem.model, problem.pool = model, pool
         vis = dense_visibility(problem, pose, pixels=0)
         idx = np.concatenate([np.flatnonzero(vis), problem.corr_idx])

@@ -18,6 +18,7 @@ import scipy.sparse
 from ..depth.camera import Intrinsics
 from ..model import dofs, kinematics
 from ..model.hand_model import HandModel, stretch_digit_points
+from ..model.shape import Shape, shaped_bones, shaped_points
 
 # Visibility (z-buffer of occluder points), at the tracking resolution (<= 320 px wide):
 VIS_CELL = 3                  # px per z-buffer cell (about 5 mm at 0.45 m)
@@ -41,12 +42,19 @@ class SurfacePool:
     occluder_rest: np.ndarray = None     # (Q,3) their rest positions, rig space, m
     occluder_weights: np.ndarray = None  # (Q,B) their skin weights
 
-    def stretched(self, model: HandModel, digit_scale: dict) -> "SurfacePool":
-        """The same points on `model.scaled(1, digit_scale)` (model: the one this pool was
-        made from): positions moved with the skin, normals kept (a digit is stretched
-        evenly about its base, which turns no normal)."""
-        rest = stretch_digit_points(model, digit_scale, self.rest, self.weights)
-        occ = stretch_digit_points(model, digit_scale, self.occluder_rest, self.occluder_weights)
+    def stretched(self, model: HandModel, digit_scale: dict, shape: Shape | None = None) -> "SurfacePool":
+        """The same points on `model.scaled(1, digit_scale, shape)` (model: the one this pool
+        was made from): positions moved with the skin, normals kept (a digit is stretched
+        evenly about its base, which turns no normal; a shape's ±25 % turns them little, and
+        visibility reads only which way they face)."""
+        rest, occ = self.rest, self.occluder_rest
+        if shape is not None and not shape.is_identity:
+            rest = shaped_points(model, shape, rest, self.weights)
+            occ = shaped_points(model, shape, occ, self.occluder_weights)
+            bones, length, kps = shaped_bones(model, shape)
+            model = replace(model, bone_rest=bones, bone_length=length, keypoint_rest=kps)   # the digits' bases
+        rest = stretch_digit_points(model, digit_scale, rest, self.weights)
+        occ = stretch_digit_points(model, digit_scale, occ, self.occluder_weights)
         out = replace(self, rest=rest, packed=_pack(rest, self.weights, 1.0), occluder_rest=occ,
                       packed_posing=self._posing_layout.matrix(rest, occ))
         for same in ("digit_share", "_posing_layout"):      # parts and weights are unchanged

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from . import dofs
+from .shape import Shape, shaped_bones, shaped_points
 
 
 class ModelError(ValueError):
@@ -46,6 +47,7 @@ class HandModel:
     canonical: np.ndarray        # (3,3) rig space -> camera axes at params == 0 (palm to camera)
     bone_names: tuple = dofs.MODEL_BONES
     source_bones: dict = field(default_factory=dict)   # model bone -> rig bone name (Blender side)
+    shape: Shape = Shape()       # the shape factors applied to the model this one was made from
 
     # ---- derived, cached ------------------------------------------------------------
     @property
@@ -122,17 +124,21 @@ class HandModel:
 
     def save(self, path: str | Path) -> None:
         arrays = {k: getattr(self, k) for k in self._ARRAYS}
-        np.savez_compressed(path, side=self.side, bone_names=np.array(self.bone_names), **arrays)
+        np.savez_compressed(path, side=self.side, bone_names=np.array(self.bone_names),
+                            shape=self.shape.as_array(), **arrays)
 
     @classmethod
     def load(cls, path: str | Path) -> "HandModel":
         with np.load(path) as z:
             kw = {k: z[k] for k in cls._ARRAYS}
-            return cls(side=str(z["side"]), bone_names=tuple(z["bone_names"].tolist()), **kw).validate()
+            shape = Shape.from_array(z["shape"]) if "shape" in z.files else Shape()   # (older files: none)
+            return cls(side=str(z["side"]), bone_names=tuple(z["bone_names"].tolist()), shape=shape,
+                       **kw).validate()
 
-    def scaled(self, scale: float, digit_scale: dict | None = None) -> "HandModel":
-        """A copy resized about the wrist: `scale` overall, `digit_scale` {'index': 1.05, ...}
-        lengthens a digit's bones (and the skin that moves with them) along their axes."""
+    def scaled(self, scale: float, digit_scale: dict | None = None, shape: Shape | None = None) -> "HandModel":
+        """A copy resized about the wrist: `scale` overall, then `shape` (palm length and
+        width, thickness: model/shape.py), then `digit_scale` {'index': 1.05, ...} lengthens a
+        digit's bones (and the skin that moves with them) along their axes from its base."""
         w = self.wrist
         rest = self.bone_rest.copy()
         rest[:, :3, 3] = w + scale * (rest[:, :3, 3] - w)
@@ -141,6 +147,8 @@ class HandModel:
         length = self.bone_length * scale
         model = _same_skin(replace(self, bone_rest=rest, vertices=verts, keypoint_rest=kps,
                                    bone_length=length), self)
+        if shape is not None and not shape.is_identity:
+            model = _reshape(model, shape)
         if digit_scale:
             model = _scale_digits(model, digit_scale)
         return model
@@ -162,6 +170,14 @@ def _scale_digits(model: HandModel, digit_scale: dict) -> HandModel:
     verts = stretch_digit_points(model, digit_scale, model.vertices, model.dense_weights())
     return _same_skin(replace(model, bone_rest=rest, vertices=verts, keypoint_rest=kps,
                               bone_length=length), model)
+
+
+def _reshape(model: HandModel, shape: Shape) -> HandModel:
+    """`model` with palm length, palm width and thickness changed (model/shape.py)."""
+    rest, length, kps = shaped_bones(model, shape)
+    verts = shaped_points(model, shape, model.vertices, model.dense_weights())
+    return _same_skin(replace(model, bone_rest=rest, vertices=verts, keypoint_rest=kps, bone_length=length,
+                              shape=model.shape.then(shape)), model)
 
 
 def _same_skin(model: HandModel, source: HandModel) -> HandModel:

@@ -24,9 +24,12 @@ from ..fit.calibration import DIGIT_LIMITS, SCALE_LIMITS, best_size, keypoint_sc
 from ..fit.objective import DepthProblem
 from ..fit.polish import polish
 from ..fit.sampling import Sampler, make_pool, posed_pool
+from ..fit.shape import SHAPE_LIMITS, palm_facing, refine_shape
 from ..fit.terms.thumb_hold import THUMB_HOLD_SEEN
 from ..model import dofs, kinematics
 from ..model.hand_model import HandModel
+from ..model.shape import NAMES as SHAPE_NAMES
+from ..model.shape import Shape
 from . import init
 from .settings import FrameResult, TrackerSettings
 
@@ -61,6 +64,10 @@ class Tracker:
         self.digit_scale = {d: 1.0 for d in dofs.DIGITS}     # length factor per digit
         self._digit_estimates: list[dict] = []        # one per digit vote frame
         self._digit_votes = {d: [] for d in dofs.DIGITS}  # the kept ones, per digit
+        self.shape = Shape()                          # palm length, width, thickness (model/shape.py)
+        self._shape_estimates: list[Shape | None] = []    # one per shape vote frame (None: not refined)
+        self._shape_votes = {n: [] for n in SHAPE_NAMES}  # the kept ones, per factor
+        self._shape_skips = {n: [] for n in SHAPE_NAMES}  # why a frame's estimate was not kept
         self.params = None          # (26,) last good pose
         self.previous = None        # (26,) the pose before it
         self.frame = 0
@@ -299,23 +306,51 @@ class Tracker:
                     f"{c.vote_explained:.0%} of the hand explained)")
         else:
             size = "hand size not calibrated: no frame was tracked"
+        return "; ".join([size, self._digit_report(), self._shape_report()])
+
+    def _digit_report(self) -> str:
+        c = self.settings.calibration
         if c.digit_frames == 0:
-            return size + "; digit lengths as given (calibration off)"
+            return "digit lengths as given (calibration off)"
         counts = {d: len(v) for d, v in self._digit_votes.items()}
         if not any(counts.values()):
             why = ("no frame with the palm towards the camera and straight, visible digits fitted well enough"
-                   if votes else "they follow the hand size")
-            return size + f"; digit lengths not calibrated: {why}"
+                   if self._scale_estimates else "they follow the hand size")
+            return f"digit lengths not calibrated: {why}"
         lengths = ", ".join(f"{d} {self.digit_scale[d]:.3f} ({counts[d]} votes)" for d in dofs.DIGITS)
-        return size + f"; digit lengths {lengths}"
+        return f"digit lengths {lengths}"
+
+    def _shape_report(self) -> str:
+        """Each shape factor's value and votes, or why it was not calibrated: its votes
+        against the ones needed and the commonest reason a frame did not vote."""
+        c = self.settings.calibration
+        if c.shape_frames == 0:
+            return "palm and thickness as given (calibration off)"
+        if not self._scale_estimates:
+            return "palm and thickness not calibrated: they follow the hand size"
+        if not self._shape_estimates:
+            return "palm and thickness not calibrated: no frame tracked after the size was fixed"
+        parts = []
+        for name in SHAPE_NAMES:
+            votes, skips = self._shape_votes[name], self._shape_skips[name]
+            label = name.replace("_", " ")
+            if len(votes) >= c.shape_min_votes:
+                parts.append(f"{label} {getattr(self.shape, name):.3f} ({len(votes)} votes)")
+                continue
+            reasons = [w.split(" (")[0] for w in skips]
+            common = max(set(reasons), key=reasons.count) if reasons else "too few frames"
+            parts.append(f"{label}: {len(votes)} of {c.shape_min_votes} votes, {common} "
+                         f"({reasons.count(common) if reasons else 0} of {len(self._shape_estimates)} frames)")
+        return ", ".join(parts)
 
     def calibrated_model(self) -> HandModel:
-        """The hand as calibrated so far: the given model resized by the voted hand size and
-        stretched by the voted digit lengths. Tracking another take of the same person with
+        """The hand as calibrated so far: the given model resized by the voted hand size,
+        reshaped by the voted palm length, width and thickness and stretched by the voted
+        digit lengths. Tracking another take of the same person with
         it, calibration off (`calibration.size_frames=0`), starts from this hand: a take seen from
         the back, where the lengths cannot be voted on and the size comes out small, gets
         the ones a palm-facing take measured."""
-        return self.base_model.scaled(self.scale, self.digit_scale)
+        return self.base_model.scaled(self.scale, self.digit_scale, self.shape)
 
     # -- internals -------------------------------------------------------------------------
     def _lost(self, t0, why):
@@ -336,8 +371,9 @@ class Tracker:
 
     @property
     def calibrating(self) -> bool:
-        """Still estimating the hand's size or its digits' lengths (`_sizing`, `_digit_sizing`)."""
-        return not self._calibration_paused and (self._sizing or self._digit_sizing)
+        """Still estimating the hand's size, its digits' lengths or its shape (`_sizing`,
+        `_digit_sizing`, `_shape_sizing`)."""
+        return not self._calibration_paused and (self._sizing or self._digit_sizing or self._shape_sizing)
 
     @property
     def _sizing(self) -> bool:
@@ -349,6 +385,11 @@ class Tracker:
         last = votes[-c.settled_votes:]
         return not (len(votes) >= 2 * c.settled_votes
                     and max(abs(v - float(np.median(votes))) for v in last) < c.settled_spread)
+
+    @property
+    def _shape_sizing(self) -> bool:
+        """The size is known, fewer shape vote frames than `calibration.shape_frames`."""
+        return len(self._shape_estimates) < self.settings.calibration.shape_frames and bool(self._scale_estimates)
 
     @property
     def _digit_sizing(self) -> bool:
@@ -407,10 +448,19 @@ class Tracker:
         if self._sizing:
             self._size_looks.append(fit.rms)
         if not (fit.rms < vote_rms and fit.explained > c.vote_explained):
+            if not self._sizing and self._shape_sizing:
+                self._shape_looked(f"fit not clear (residual {fit.rms * 1000:.1f} mm, a vote needs under "
+                                   f"{vote_rms * 1000:.1f} mm; {fit.explained:.0%} explained)")
             return p
         if not self._sizing:
             if fit.rms < keep_rms and fit.coverage > c.keep_coverage and fit.explained > c.keep_explained:
-                self._digit_vote(problem, p)
+                if self._shape_sizing:
+                    self._shape_vote(problem, p)
+                if self._digit_sizing:
+                    self._digit_vote(problem, p)
+            elif self._shape_sizing:
+                self._shape_looked(f"fit not clear (residual {fit.rms * 1000:.1f} mm, {fit.coverage:.0%} "
+                                   f"on the hand, {fit.explained:.0%} explained)")
             return p
         s_new, p_new = best_size(problem, p, self.scale)
         problem.scale = s_new
@@ -438,7 +488,7 @@ class Tracker:
         if not init.palm_faces_camera(self.model, p):
             self._digit_estimates.append({})
             return
-        est, _ = refine_digits(problem, p, self.digit_scale, self.base_model, self.base_pool)
+        est, _ = refine_digits(problem, p, self.digit_scale, self.base_model, self.base_pool, shape=self.shape)
         seen = problem.pool.digit_share @ problem.sampler.visible
         self._digit_estimates.append(est)
         for i, d in enumerate(dofs.DIGITS):
@@ -454,8 +504,50 @@ class Tracker:
     def _set_digit_scale(self, digit_scale: dict) -> None:
         """Use these digit lengths from now on: the model and its sample pool stretched."""
         self.digit_scale = digit_scale
-        self.model = self.base_model.scaled(1.0, digit_scale)
-        self.pool = self.sampler.pool = self.base_pool.stretched(self.base_model, digit_scale)
+        self.model = self.base_model.scaled(1.0, digit_scale, self.shape)
+        self.pool = self.sampler.pool = self.base_pool.stretched(self.base_model, digit_scale, self.shape)
+
+    def _shape_looked(self, why: str) -> None:
+        """A shape vote frame whose fit was not clear enough to refine on: it counts, no factor votes."""
+        self._shape_estimates.append(None)
+        for n in SHAPE_NAMES:
+            self._shape_skips[n].append(why)
+
+    def _shape_vote(self, problem, p) -> None:
+        """Palm length, palm width and thickness refined with the pose at p (`refine_shape`),
+        those this frame shows: the palm's length and width with the palm (or
+        its back) square enough to the camera (`shape_facing`) and enough of it in sight
+        (`shape_palm_seen`), the thickness with the digits in sight (`digit_min_seen`), and
+        not at a limit; a factor is the median of its votes once it has `shape_min_votes`."""
+        c = self.settings.calibration
+        facing = palm_facing(self.model, p)
+        visible = problem.sampler.visible
+        palm_seen = float(visible[problem.pool.part == 0].mean())
+        digits_seen = float((problem.pool.digit_share @ visible).mean())
+        palm_why = (f"palm edge-on ({np.rad2deg(np.arccos(min(facing, 1.0))):.0f} deg from square)"
+                    if facing < c.shape_facing else
+                    f"palm hidden ({palm_seen:.0%} of it seen)" if palm_seen < c.shape_palm_seen else None)
+        thick_why = f"digits hidden ({digits_seen:.0%} seen)" if digits_seen < c.digit_min_seen else None
+        why = {"palm_length": palm_why, "palm_width": palm_why, "thickness": thick_why}
+        if palm_why and thick_why:
+            self._shape_estimates.append(None)
+        else:
+            est, _ = refine_shape(problem, p, self.shape, self.digit_scale, self.base_model, self.base_pool,
+                                  [k for k, n in enumerate(SHAPE_NAMES) if why[n] is None])
+            self._shape_estimates.append(est)
+            for name, value in zip(SHAPE_NAMES, est.as_array()):
+                if why[name] is None and not SHAPE_LIMITS[0] < value < SHAPE_LIMITS[1]:   # (a wall, not a fit)
+                    why[name] = f"at a limit ({value:.2f})"
+                if why[name] is None:
+                    self._shape_votes[name].append(float(value))
+        for name in SHAPE_NAMES:
+            if why[name] is not None:
+                self._shape_skips[name].append(why[name])
+        new = Shape(**{n: float(np.median(v)) if len(v) >= c.shape_min_votes else getattr(self.shape, n)
+                       for n, v in self._shape_votes.items()})
+        if new != self.shape:
+            self.shape = new
+            self._set_digit_scale(self.digit_scale)
 
     def _steps_from_curvature(self, problem, p) -> None:
         """Fresh SMD step sizes a share of a Gauss-Newton step at p. Near the optimum the
