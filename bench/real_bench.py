@@ -113,14 +113,20 @@ def floor_table(specs):
     """Per hand of the splits: the built-in hand fitted to its own joints (an open pose),
     the error no pose can remove (the keypoint-definition and proportion offset)."""
     print("\nKeypoint-definition floor: the built-in hand (best uniform size) fitted to each hand's "
-          "own joints, open pose (mm)")
-    print(f"{'hand':18s} {'length':>6s} {'size':>5s} {'mean':>5s} {'max':>5s}  at")
+          "own joints, open pose (mm); then with its shape fitted too (size, palm length x width, "
+          "digit lengths: other_world.shape_floor)")
+    print(f"{'hand':18s} {'length':>6s} {'size':>5s} {'mean':>5s} {'max':>5s}  {'at':12s} | "
+          f"{'size':>5s} {'palm':>9s} {'mean':>5s} {'max':>5s}  at")
     pose = any_motion_params("tap", 10)[5]
     for name in sorted({s.hand for s in specs}):
         hand = make_hand(name, ASSETS)
-        f = other_world.definition_floor(default_hand(hand.side), hand.keypoints(pose))
+        kp = hand.keypoints(pose)
+        f = other_world.definition_floor(default_hand(hand.side), kp)
+        g = other_world.shape_floor(default_hand(hand.side), kp, f["scale"])
         print(f"{name:18s} {hand.hand_length * 1000:6.0f} {f['scale']:5.2f} {f['mean_mm']:5.1f} "
-              f"{f['max_mm']:5.1f}  {f['worst_keypoint']}", flush=True)
+              f"{f['max_mm']:5.1f}  {f['worst_keypoint']:12s} | {g['scale']:5.2f} "
+              f"{g['palm_length']:4.2f}x{g['palm_width']:4.2f} {g['mean_mm']:5.1f} {g['max_mm']:5.1f}  "
+              f"{g['worst_keypoint']}", flush=True)
 
 
 def split_table(split: str, frames: int, scenes, starts=(False, True)) -> list[dict]:
