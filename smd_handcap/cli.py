@@ -310,7 +310,9 @@ def cmd_track(args) -> int:
         tracker.calibrated_model().save(hand_out)
         if not args.quiet:
             lengths = ", ".join(f"{d} {v:.3f}" for d, v in tracker.digit_scale.items())
-            print(f"calibrated hand: size {tracker.scale:.3f}, digit lengths {lengths} -> {hand_out}")
+            sh = tracker.shape
+            print(f"calibrated hand: size {tracker.scale:.3f}, digit lengths {lengths}, palm "
+                  f"{sh.palm_length:.3f} long x {sh.palm_width:.3f} wide, thickness {sh.thickness:.3f} -> {hand_out}")
     if not args.quiet:
         print(tracker.calibration_report())
         reasons = [(i, r.error) for i, r in zip(solve.solved_frames, solve.results) if r.lost]
