@@ -335,7 +335,9 @@ class Tracker:
             votes, skips = self._shape_votes[name], self._shape_skips[name]
             label = name.replace("_", " ")
             if len(votes) >= c.shape_min_votes:
-                parts.append(f"{label} {getattr(self.shape, name):.3f} ({len(votes)} votes)")
+                note = self._shape_value(name)[1]
+                parts.append(f"{label} {getattr(self.shape, name):.3f} ({len(votes)} votes"
+                             + (f", {note})" if note else ")"))
                 continue
             reasons = [w.split(" (")[0] for w in skips]
             common = max(set(reasons), key=reasons.count) if reasons else "too few frames"
@@ -501,6 +503,20 @@ class Tracker:
         if new != self.digit_scale:
             self._set_digit_scale(new)
 
+    def _shape_value(self, name: str) -> tuple[float, str]:
+        """(factor, why): the median of the factor's votes once it has `shape_min_votes` and
+        lies off 1 by more than `shape_noise` times its votes' own scatter (1.4826 × their
+        median absolute deviation / √votes), else 1; why, a line for the report."""
+        c = self.settings.calibration
+        votes = np.array(self._shape_votes[name])
+        if len(votes) < c.shape_min_votes:
+            return 1.0, "too few votes"
+        med = float(np.median(votes))
+        noise = 1.4826 * float(np.median(np.abs(votes - med))) / np.sqrt(len(votes))
+        if abs(med - 1.0) <= c.shape_noise * noise:
+            return 1.0, f"median {med:.3f} within its votes' noise (±{noise:.3f})"
+        return med, ""
+
     def _set_digit_scale(self, digit_scale: dict) -> None:
         """Use these digit lengths from now on: the model and its sample pool stretched."""
         self.digit_scale = digit_scale
@@ -515,19 +531,28 @@ class Tracker:
 
     def _shape_vote(self, problem, p) -> None:
         """Palm length, palm width and thickness refined with the pose at p (`refine_shape`),
-        those this frame shows: the palm's length and width with the palm (or
-        its back) square enough to the camera (`shape_facing`) and enough of it in sight
+        those this frame shows. Only with the palm towards the camera and the fingers
+        straight on average (`digit_max_flex`): the built-in hand's votes came out 10 % wide
+        from a grasp and 10 % thick from the back. Then the palm's length and width with the
+        palm square enough to the camera (`shape_facing`) and enough of it in sight
         (`shape_palm_seen`), the thickness with the digits in sight (`digit_min_seen`), and
-        not at a limit; a factor is the median of its votes once it has `shape_min_votes`."""
+        not at a limit. A factor is the median of its votes once it has `shape_min_votes`
+        (`_shape_value`)."""
         c = self.settings.calibration
         facing = palm_facing(self.model, p)
         visible = problem.sampler.visible
         palm_seen = float(visible[problem.pool.part == 0].mean())
         digits_seen = float((problem.pool.digit_share @ visible).mean())
-        palm_why = (f"palm edge-on ({np.rad2deg(np.arccos(min(facing, 1.0))):.0f} deg from square)"
-                    if facing < c.shape_facing else
-                    f"palm hidden ({palm_seen:.0%} of it seen)" if palm_seen < c.shape_palm_seen else None)
-        thick_why = f"digits hidden ({digits_seen:.0%} seen)" if digits_seen < c.digit_min_seen else None
+        flex = np.rad2deg(np.mean([p[dofs.PARAM_INDEX[f"{d}_mcp_flex"]] + p[dofs.distal_flex(d)]
+                                   for d in dofs.FINGERS]))
+        frame_why = ("palm turned away" if not init.palm_faces_camera(self.model, p) else
+                     f"fingers curled ({flex:.0f} deg)" if flex > c.digit_max_flex else None)
+        palm_why = frame_why or (f"palm edge-on ({np.rad2deg(np.arccos(min(facing, 1.0))):.0f} deg from square)"
+                                 if facing < c.shape_facing else
+                                 f"palm hidden ({palm_seen:.0%} of it seen)" if palm_seen < c.shape_palm_seen
+                                 else None)
+        thick_why = frame_why or (f"digits hidden ({digits_seen:.0%} seen)" if digits_seen < c.digit_min_seen
+                                  else None)
         why = {"palm_length": palm_why, "palm_width": palm_why, "thickness": thick_why}
         if palm_why and thick_why:
             self._shape_estimates.append(None)
@@ -543,8 +568,7 @@ class Tracker:
         for name in SHAPE_NAMES:
             if why[name] is not None:
                 self._shape_skips[name].append(why[name])
-        new = Shape(**{n: float(np.median(v)) if len(v) >= c.shape_min_votes else getattr(self.shape, n)
-                       for n, v in self._shape_votes.items()})
+        new = Shape(**{n: self._shape_value(n)[0] for n in SHAPE_NAMES})
         if new != self.shape:
             self.shape = new
             self._set_digit_scale(self.digit_scale)

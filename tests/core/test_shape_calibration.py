@@ -171,12 +171,15 @@ def test_a_frame_that_does_not_fit_does_not_vote(model, frame):
 
 
 def test_an_edge_on_palm_votes_thickness_only(model, frame):
-    """The palm turned 80 degrees from the camera: its length and width are not voted on
-    ('palm edge-on' in the report), the digits' thickness is; with the palm square, all are,
-    and three votes set the factors to their medians."""
+    """The palm turned 50 degrees further from the camera (past acos(shape_facing), the
+    fingers in sight): its length and width are not voted on ('palm edge-on' in the
+    report), the digits' thickness is; with the palm square, all are, and three votes set
+    the factors to their medians."""
     intr, p = frame
+    p = p.copy()
+    p[6:] = 0.0                                          # fingers straight: curled ones do not vote
     edge = p.copy()
-    edge[dofs.PARAM_INDEX["palm_ry"]] += np.deg2rad(80)
+    edge[dofs.PARAM_INDEX["palm_ry"]] -= np.deg2rad(50)
     depth = synth.render_frame(model, edge, intr)
     tracker = _voting_tracker(model, intr, calibration__shape_frames=4)
     assert palm_facing(model, edge) < tracker.settings.calibration.shape_facing < palm_facing(model, p)
@@ -199,6 +202,34 @@ def test_an_edge_on_palm_votes_thickness_only(model, frame):
     np.testing.assert_allclose(tracker.model.keypoint_rest, model.scaled(1.0, None, tracker.shape).keypoint_rest)
     assert "palm width 0." in tracker.calibration_report()
     assert not tracker._shape_sizing
+
+
+def test_curled_fingers_and_a_palm_turned_away_do_not_vote(model, frame):
+    """The tap's first frame (fingers curled 39 degrees on average) and the open hand from
+    the back: refined on never, and the report names the reason."""
+    intr, p = frame
+    back = p.copy()
+    back[6:] = 0.0
+    back[dofs.PARAM_INDEX["palm_ry"]] += np.pi
+    tracker = _voting_tracker(model, intr)
+    for q in (p, back):
+        problem = tracker._problem(tracker._segment(synth.render_frame(model, q, intr), q)[0])
+        problem.update_visibility(q)
+        tracker._shape_vote(problem, q)
+    assert tracker._shape_estimates == [None, None]
+    assert tracker._shape_skips["palm_width"][0].startswith("fingers curled")
+    assert tracker._shape_skips["thickness"][1] == "palm turned away"
+
+
+def test_a_factor_within_its_votes_noise_stays_at_one(model, frame):
+    intr, _ = frame
+    tracker = _voting_tracker(model, intr)
+    tracker._shape_votes["palm_width"] = [0.99, 1.03, 1.01, 0.97]
+    tracker._shape_votes["palm_length"] = [1.08, 1.10, 1.09, 1.11]
+    assert tracker._shape_value("palm_width")[0] == 1.0
+    assert "within its votes' noise" in tracker._shape_value("palm_width")[1]
+    assert tracker._shape_value("palm_length")[0] == pytest.approx(1.095)
+    assert tracker._shape_value("thickness") == (1.0, "too few votes")
 
 
 def test_shape_calibration_off_leaves_the_tracker_as_it_was(model, frame):
