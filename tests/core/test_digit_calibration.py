@@ -107,8 +107,10 @@ def test_tracker_votes_digit_lengths_once_the_size_is_known(model, tmp_path):
     # 6 vote frames: with 4, a digit's third vote (it needs 3) came and went with tracking changes
     synth.synth_take(tmp_path, "tap", frames=10, width=320, height=240, seed=1, digit_scale=LONG_INDEX)
     take = Take.open(tmp_path)
+    # (shape votes off: they too reshape the model, test_shape_calibration.py has them)
     tracker = Tracker(model, take.intrinsics, TrackerSettings().changed(calibration__size_frames=2,
-                                                                        calibration__digit_frames=6))
+                                                                        calibration__digit_frames=6,
+                                                                        calibration__shape_frames=0))
     for frame in take.frames():
         tracker.track(frame.depth)
     assert len(tracker._scale_estimates) == 2 and len(tracker._digit_estimates) == 6
