@@ -67,12 +67,12 @@ class CalibrationSettings:
     digit_max_flex: float = 30.0      # deg: a digit votes while its two flexions sum to less
     digit_min_seen: float = 0.3       #   and this share of its points is visible
     digit_min_votes: int = 3          # a digit's length changes once it has this many votes
-    shape_frames: int = 10            # with the digit votes, frames whose votes fix palm length and
-                                      #   width and thickness (fit/shape.py; 0: off)
+    shape_frames: int = 10            # frames looked at after the size (a frame that fits badly counts)
+                                      #   for votes on palm length, width, thickness (fit/shape.py; 0: off)
     shape_min_votes: int = 3          # a shape factor changes once it has this many votes,
     shape_noise: float = 2.0          #   their median off 1 by this many times its own noise
-    shape_facing: float = 0.7         # palm length and width vote with the palm (or its back) within
-                                      #   acos(this) of square to the camera (edge-on it shows neither)
+    shape_facing: float = 0.7         # palm length and width vote with the palm within acos(this) of
+                                      #   square to the camera (edge-on it shows neither)
     shape_palm_seen: float = 0.3      #   and this share of the palm's points visible
     settled_votes: int = 4            # the size is settled once this many last votes lie
     settled_spread: float = 0.01      #   within this of their median
