@@ -9,7 +9,11 @@ labels (synth/part_labels.py), the sensor's artefacts drawn as the evaluation's 
 them (RealSensorModel, the take's seed). The report split (left WebXR hand, shapes 11-13,
 eval_motions.py, seeds from 100) is never trained on (synth/train_parts.py); the tuning
 split's hands were (other poses, seeds and orientations), for comparison.
-Pixels classified: the nearest blob (track/init.nearest_blob), as the start would pass it.
+Pixels classified: the near band, every valid pixel at most 0.35 m behind the hand's nearest
+point (nearest_blob's depth range, without its connectivity, so that a held object, clutter
+or a second hand beside the hand are in it: the classifier has to call them 'other'); the
+'ALL, blob' line classifies the nearest blob instead (track/init.nearest_blob, what the start
+passes today; in the clutter scene it is often a box, not the hand).
 
 Columns: acc = pixel accuracy over the blob's pixels, fa/pa/th/fi = recall of forearm / palm /
 thumb / fingers pixels, palm / thumb / fing = centre errors mm: `kp` against keypoint centres
@@ -58,6 +62,7 @@ KP_CENTRES = {
 }
 COLOURS = np.array([(90, 90, 90), (0, 140, 255), (60, 200, 60), (255, 60, 200), (255, 200, 0)], np.uint8)  # BGR
 CLEAR_SIDE = 0.25
+BAND = 0.35              # m, as track/init.nearest_blob's depth range
 
 
 def split_frames(split: str, width: int, height: int, step: int = 1):
@@ -81,9 +86,17 @@ def points(depth, intr, ys, xs):
     return np.stack([(xs - intr.cx) / intr.fx * z, (ys - intr.cy) / intr.fy * z, z], 1)
 
 
-def score_frame(clf, depth, labels, kp, intr):
-    """One frame's numbers: confusion (P,P) counts over the blob, centre errors mm, side."""
-    mask = nearest_blob(depth)
+def near_band(depth, labels):
+    """(H,W) bool the valid pixels at most BAND m behind the hand's nearest point (nearest_blob's
+    depth band around the true hand, without its connectivity: objects beside it stay in)."""
+    hand = depth[(labels >= 2) & (depth > 0)]
+    if not len(hand):
+        return nearest_blob(depth)
+    return (depth > 0) & (depth <= np.percentile(hand, 0.5) + BAND)
+
+
+def score_frame(clf, depth, labels, kp, intr, mask):
+    """One frame's numbers over `mask`: confusion (P,P) counts, centre errors mm, side."""
     t0 = time.perf_counter()
     pred, probs = clf.predict(depth, intr, mask)
     ms = (time.perf_counter() - t0) * 1000
@@ -140,15 +153,18 @@ def line(name, s) -> str:
 
 def bench_split(clf, split, width, height, step, log=print) -> dict:
     rows: dict[str, list] = {}
+    blob_rows = []
     for spec, _, depth, labels, kp, intr in split_frames(split, width, height, step):
-        rows.setdefault(spec.scene, []).append(score_frame(clf, depth, labels, kp, intr))
-    log(f"\n{split} split, {width}x{height} (errors mm, medians over frames)")
+        rows.setdefault(spec.scene, []).append(score_frame(clf, depth, labels, kp, intr, near_band(depth, labels)))
+        blob_rows.append(score_frame(clf, depth, labels, kp, intr, nearest_blob(depth)))
+    log(f"\n{split} split, {width}x{height} (errors mm, medians over frames; pixels: the near band)")
     log(HEADER)
     every = [r for rs in rows.values() for r in rs]
     for scene, rs in rows.items():
         log(line(scene, summarise(rs)))
     total = summarise(every)
     log(line("ALL", total))
+    log(line("ALL, blob", summarise(blob_rows)) + "   <- pixels: the nearest blob instead")
     log("for scale, the true surface centre's distance to the keypoint centre (mm): " + ", ".join(
         f"{p} {total[p + '_gap']:.0f}" for p in KP_CENTRES))
     conf = total["conf"]
@@ -159,7 +175,8 @@ def bench_split(clf, split, width, height, step, log=print) -> dict:
 
 
 def timing(clf, log=print, reps: int = 20) -> None:
-    """ms of predict (+ part_centres) on one 320x240 report frame's blob and on hand-sized regions."""
+    """ms of predict (+ part_centres) on one 320x240 report frame's blob and on hand-sized regions:
+    the fastest of `reps` runs (the machine's other load only adds) and the median."""
     spec, _, depth, labels, kp, intr = next(split_frames("report", 320, 240))
     blob = nearest_blob(depth)
     hand = cv2.dilate(((labels >= 1) & (depth > 0)).astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
@@ -173,9 +190,10 @@ def timing(clf, log=print, reps: int = 20) -> None:
             t1 = time.perf_counter()
             part_centres(depth, intr, probs, mask)
             t.append((t1 - t0, time.perf_counter() - t1))
-        t = 1000 * np.median(np.array(t), 0)
+        t = np.array(t) * 1000
+        lo, med = t.min(0), np.median(t, 0)
         log(f"  {name:13s} stride {stride}: {int((mask & (depth > 0))[::stride, ::stride].sum()):6d} px  "
-            f"predict {t[0]:5.1f} ms  part_centres {t[1]:4.1f} ms")
+            f"predict {lo[0]:5.1f} ms (median {med[0]:5.1f})  part_centres {lo[1]:4.1f} ms (median {med[1]:4.1f})")
 
 
 def overlay(depth, labels, centres, intr, scale: int = 1) -> np.ndarray:

@@ -42,6 +42,7 @@ DEFAULT_PATH = Path(__file__).resolve().parents[1] / "data" / "parts_forest.npz"
 BANDWIDTH = {"forearm": 0.05, "palm": 0.03, "thumb": 0.02, "fingers": 0.035}
 MIN_AREA_M2 = 1.5e-4     # a part with less probability-weighted visible area (1.5 cm²) is not found
 MIN_PROB = 0.3           # pixels below this probability of a part do not vote for its centre
+SMOOTH_M = 0.01         # m: predict averages the probabilities over about this square (speckle out)
 FILL_PX = 1              # a hole pixel reads the nearest valid depth within this many px (sensor dropout)
 
 
@@ -85,9 +86,18 @@ class _Probe:
 
     def __call__(self, ox: np.ndarray, oy: np.ndarray, rows=slice(None)) -> np.ndarray:
         """Depth m at offsets (ox, oy) m from pixels `rows` (ox, oy broadcast against them)."""
-        u = np.clip(self.x[rows] + self.sx[rows] * ox, 0.5, self.hi_x).astype(np.int32)
-        v = np.clip(self.y[rows] + self.sy[rows] * oy, 0.5, self.hi_y).astype(np.int32)
-        return self.pad[v * self.w2 + u]
+        u = self.sx[rows] * ox
+        u += self.x[rows]
+        np.maximum(u, 0.5, out=u)                        # in place: np.clip costs three times more
+        np.minimum(u, self.hi_x, out=u)
+        v = self.sy[rows] * oy
+        v += self.y[rows]
+        np.maximum(v, 0.5, out=v)
+        np.minimum(v, self.hi_y, out=v)
+        i = v.astype(np.int32)
+        i *= self.w2
+        i += u.astype(np.int32)
+        return self.pad[i]
 
 
 def features(depth: np.ndarray, intr: Intrinsics, ys: np.ndarray, xs: np.ndarray,
@@ -117,15 +127,15 @@ class Forest:
     offsets: np.ndarray
 
     def __post_init__(self):
-        # the walk's tables: a leaf leads to itself both ways, so every pixel takes max_level steps
-        # with no masks; per node its offsets (4,) m and threshold (float32)
+        # the walk's tables: offsets (4,) m, threshold and right child per node (the left is the
+        # next node); a leaf's threshold is -inf and its right child itself, so it keeps every
+        # pixel that reached it and all pixels take max_level steps with no masks
         n = np.arange(len(self.feature))
         inner = self.feature >= 0
         f = np.maximum(self.feature, 0)
-        walk = {"left": np.where(inner, n + 1, n).astype(np.int32),
-                "right": np.where(inner, self.right, n).astype(np.int32),
-                "thr": np.where(inner, self.threshold, 0).astype(np.float32),
-                "off": [np.where(inner, self.offsets[f, k], 0).astype(np.float32) for k in range(4)]}
+        walk = [np.ascontiguousarray(np.where(inner, self.offsets[f, k], 0), np.float32) for k in range(4)]
+        walk += [np.where(inner, self.threshold, -np.inf).astype(np.float32),
+                 np.where(inner, self.right, n).astype(np.int32)]
         object.__setattr__(self, "_walk", walk)
         object.__setattr__(self, "max_level", _tree_depth(self))   # deepest leaf: the steps a walk takes
 
@@ -134,12 +144,12 @@ class Forest:
         t = len(self.roots)
         probe = _Probe(np.asarray(depth, np.float32), intr, ys, xs, repeat=t)
         node = np.repeat(self.roots.astype(np.int32), len(ys))          # (T·N,)
-        wk = self._walk
-        ux, uy, vx, vy = wk["off"]
+        ux, uy, vx, vy, thr, right = self._walk
         for _ in range(self.max_level):
             # unclipped: every threshold lies within ±CLIP_M, so the comparison is the same
-            val = probe(ux[node], uy[node]) - probe(vx[node], vy[node])
-            node = np.where(val <= wk["thr"][node], wk["left"][node], wk["right"][node])
+            val = probe(ux[node], uy[node])
+            val -= probe(vx[node], vy[node])
+            node = np.where(val <= thr[node], node + 1, right[node])
         return node.reshape(t, len(ys))
 
     def leaves_from_features(self, X: np.ndarray) -> np.ndarray:
@@ -207,9 +217,11 @@ class PartClassifier:
         return _load_cached(str(Path(path or DEFAULT_PATH).resolve()))
 
     def predict(self, depth: np.ndarray, intr: Intrinsics, mask: np.ndarray | None = None,
-                stride: int = 1) -> tuple[np.ndarray, np.ndarray]:
+                stride: int = 1, smooth_m: float = SMOOTH_M) -> tuple[np.ndarray, np.ndarray]:
         """(labels (H,W) int8 part index, -1 where not classified; probs (H,W,P) float32) for
-        the valid pixels within `mask` (H,W) bool, every `stride`-th row and column."""
+        the valid pixels within `mask` (H,W) bool, every `stride`-th row and column. The
+        probabilities are averaged over the classified pixels within a square of `smooth_m`
+        m across (at the pixels' median depth; 0 = none) before the labels are taken."""
         depth = np.nan_to_num(np.asarray(depth, np.float32), nan=0.0, posinf=0.0, neginf=0.0)
         h, w = depth.shape
         labels = np.full((h, w), -1, np.int8)
@@ -222,10 +234,19 @@ class PartClassifier:
             grid[::stride, ::stride] = True
             sel &= grid
         ys, xs = np.nonzero(sel)
-        if len(ys):
-            p = self.forest.probs(self.forest.leaves(depth, intr, ys, xs))
-            probs[ys, xs] = p
-            labels[ys, xs] = np.argmax(p, axis=1)
+        if not len(ys):
+            return labels, probs
+        probs[ys, xs] = self.forest.probs(self.forest.leaves(depth, intr, ys, xs))
+        k = int(round(intr.fx * smooth_m / float(np.median(depth[ys, xs])))) | 1 if smooth_m > 0 else 1
+        if k > 1:
+            # a box over the classified pixels only: the mask's edge is not diluted
+            k = max(k, 2 * stride + 1) | 1
+            size = (k, k)
+            n = cv2.boxFilter(sel.astype(np.float32), -1, size, normalize=False, borderType=cv2.BORDER_CONSTANT)
+            acc = np.stack([cv2.boxFilter(probs[..., c], -1, size, normalize=False, borderType=cv2.BORDER_CONSTANT)
+                            for c in range(len(PARTS))], -1)
+            probs[ys, xs] = acc[ys, xs] / n[ys, xs, None]
+        labels[ys, xs] = np.argmax(probs[ys, xs], axis=1)
         return labels, probs
 
 

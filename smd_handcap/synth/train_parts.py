@@ -7,8 +7,9 @@ What it renders (never the evaluation's report split, eval/splits.py: no left We
 shape seeds 11-13, no eval_motions.py motion, no seed of its takes):
 - hands: the built-in hand of both sides, the right WebXR hand, varied shapes 1-3 and
   `--shapes` more from seed 1000 on, both sides of each varied shape;
-- poses: takes.py's MOTIONS at random frames, the palm turned at random (palm or back to the
-  camera, wrist rolls, fingers up, down or sideways), 0.3-0.8 m away; the desk and ego
+- poses: takes.py's MOTIONS at random frames, most with their digits varied (the thumb
+  within its limits, the fingers spread, one curled alone), the palm turned at random (palm
+  or back to the camera, wrist rolls, fingers up, down or sideways), 0.3-0.8 m away; the desk and ego
   scenes keep their own palm placement (scenes.scene_poses) turned and moved a little;
 - all ten scenes (synth/scenes.py), the real-sensor artefacts (real_sensor.py) with their
   strengths drawn per frame, 320x240 and 640x480.
@@ -52,11 +53,27 @@ def hand_specs(shapes: int) -> tuple[str, ...]:
     return TRAIN_HANDS + tuple(f"varied:{1000 + k}:{side}" for k in range(shapes) for side in ("right", "left"))
 
 
+def jitter_digits(p: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """(26,) the motion frame p (26,) with its digits varied: the thumb anywhere within 70 % of
+    its limits, the fingers spread, and each finger curled at random 30 % of the time (the four
+    motions alone never spread the fingers, nor curl one alone)."""
+    q = p.copy()
+    for i in dofs.digit_params("thumb"):
+        mid, half = (dofs.LOWER[i] + dofs.UPPER[i]) / 2, (dofs.UPPER[i] - dofs.LOWER[i]) / 2
+        q[i] = mid + 0.7 * half * rng.uniform(-1, 1)
+    for f in dofs.FINGERS:
+        q[_P[f"{f}_mcp_abd"]] = rng.uniform(-0.25, 0.25)
+        if rng.random() < 0.3:
+            q[_P[f"{f}_mcp_flex"]], q[_P[f"{f}_pip_flex"]] = rng.uniform(0.0, 1.4), rng.uniform(0.0, 1.6)
+    return q
+
+
 def random_pose(rng: np.random.Generator, scene: str, library: dict) -> np.ndarray:
     """(1,26) a motion frame placed for `scene`: a random palm turn and distance, or the
-    scene's own placement turned and moved a little."""
+    scene's own placement turned and moved a little; 60 % of them with `jitter_digits`."""
     motion = MOTIONS[rng.integers(len(MOTIONS))]
-    p = library[motion][rng.integers(len(library[motion]))].copy()[None]
+    p = library[motion][rng.integers(len(library[motion]))].copy()
+    p = (jitter_digits(p, rng) if rng.random() < 0.6 else p)[None]
     if scene in _OWN_PLACEMENT:
         p = scene_poses(scene, p)
         p[0, _P["palm_rz"]] += rng.uniform(-0.7, 0.7)
