@@ -39,7 +39,9 @@ BACKGROUND_M = 100.0     # what a probe off the image or on an invalid pixel rea
 CLIP_M = 0.3             # m: differences beyond are clipped (the far wall and the void alike)
 DEFAULT_PATH = Path(__file__).resolve().parents[1] / "data" / "parts_forest.npz"
 # mean-shift bandwidth per part, m (Shotton's per-part bandwidths: about a part's half size)
-BANDWIDTH = {"forearm": 0.05, "palm": 0.03, "thumb": 0.02, "fingers": 0.035}
+BANDWIDTH = {"hand": 0.06, "forearm": 0.05, "palm": 0.03, "thumb": 0.02, "fingers": 0.035}
+HAND_REACH_M = 0.15      # m: a hand part's pixels lie within this of the hand's centre
+MAX_POINTS = 800         # a mode is sought over at most this many pixels (evenly picked)
 MIN_AREA_M2 = 1.5e-4     # a part with less probability-weighted visible area (1.5 cm²) is not found
 MIN_PROB = 0.3           # pixels below this probability of a part do not vote for its centre
 SMOOTH_M = 0.01         # m: predict averages the probabilities over about this square (speckle out)
@@ -259,20 +261,27 @@ def _load_cached(path: str) -> PartClassifier:
 # ---- part centres ---------------------------------------------------------------------------
 
 def mean_shift_mode(points: np.ndarray, weights: np.ndarray, bandwidth: float, seeds: int = 6,
-                    iters: int = 12) -> np.ndarray:
+                    iters: int = 8, max_points: int = MAX_POINTS) -> np.ndarray:
     """(3,) m the densest mode of points (N,3) weighted (N,): mean shift with a Gaussian of
-    `bandwidth` m from the weighted median and the `seeds` heaviest points."""
-    order = np.argsort(-weights)
-    cw = np.cumsum(weights[np.argsort(points, axis=0)], axis=0)          # per-coordinate weighted median
-    med = np.array([points[np.argsort(points[:, k])[np.searchsorted(cw[:, k], cw[-1, k] / 2)], k]
-                    for k in range(3)])
-    c = np.concatenate([med[None], points[order[:seeds]]])               # (S,3)
+    `bandwidth` m from the weighted mean and the `seeds` heaviest points, over at most
+    `max_points` of them (every k-th: the cost is seeds x points x iterations)."""
+    if len(points) > max_points:
+        step = -(-len(points) // max_points)
+        points, weights = points[::step], weights[::step]
+    heavy = np.argpartition(-weights, seeds - 1)[:seeds] if len(weights) > seeds else np.arange(len(weights))
+    mean = (weights @ points) / weights.sum()
+    c = np.concatenate([mean[None], points[heavy]])                       # (S,3)
     inv = -0.5 / bandwidth ** 2
+    pp = np.einsum("ij,ij->i", points, points)
+
+    def kernel(c):                                                        # (S,N): |p - c|² by one product
+        d2 = pp[None] - 2.0 * (c @ points.T) + np.einsum("ij,ij->i", c, c)[:, None]
+        return weights[None] * np.exp(inv * np.maximum(d2, 0.0))
+
     for _ in range(iters):
-        k = weights[None] * np.exp(inv * ((points[None] - c[:, None]) ** 2).sum(-1))   # (S,N)
+        k = kernel(c)
         c = (k @ points) / np.maximum(k.sum(1, keepdims=True), 1e-12)
-    density = (weights[None] * np.exp(inv * ((points[None] - c[:, None]) ** 2).sum(-1))).sum(1)
-    return c[int(np.argmax(density))]
+    return c[int(np.argmax(kernel(c).sum(1)))]
 
 
 def thumb_side(palm, fingers, thumb) -> float:
@@ -294,10 +303,11 @@ def palm_towards_camera(side: str, side_sine: float) -> bool | None:
 
 def part_centres(depth: np.ndarray, intr: Intrinsics, probs: np.ndarray, mask: np.ndarray | None = None,
                  min_area_m2: float = MIN_AREA_M2) -> dict:
-    """{part: (3,) m camera-space centre or None} for forearm, palm, thumb and fingers (the
-    visible surface's densest mode), plus 'hand_axis' (3,) unit palm → fingers or None and
-    'thumb_side' float (`thumb_side` of the three centres, 0 when one is missing).
-    probs (H,W,P) from `PartClassifier.predict`; mask (H,W) bool limits the pixels used."""
+    """{part: (3,) m camera-space centre or None} for 'hand' (palm, thumb and fingers
+    together), forearm, palm, thumb and fingers (the visible surface's densest mode; the
+    hand's parts only within HAND_REACH_M of the hand's), plus 'hand_axis' (3,) unit palm →
+    fingers or None and 'thumb_side' float (`thumb_side` of the three centres, 0 when one is
+    missing). probs (H,W,P) from `PartClassifier.predict`; mask (H,W) bool limits the pixels."""
     depth = np.asarray(depth, np.float32)
     sel = (depth > 0) & (probs.max(-1) > 0)
     if mask is not None:
@@ -306,12 +316,20 @@ def part_centres(depth: np.ndarray, intr: Intrinsics, probs: np.ndarray, mask: n
     z = depth[ys, xs].astype(np.float64)
     pts = np.stack([(xs - intr.cx) / intr.fx * z, (ys - intr.cy) / intr.fy * z, z], 1)   # (N,3) m
     area = z ** 2 / (intr.fx * intr.fy)                                                 # m² per pixel
-    out: dict = {}
-    for part in ("forearm", "palm", "thumb", "fingers"):
-        p = probs[ys, xs, PART_INDEX[part]].astype(np.float64)
-        keep = p >= MIN_PROB
-        w = p[keep] * area[keep]
-        out[part] = (mean_shift_mode(pts[keep], w, BANDWIDTH[part]) if w.sum() >= min_area_m2 else None)
+    p = probs[ys, xs].astype(np.float64)                                                # (N,P)
+
+    def mode(prob, bandwidth, near=None):
+        keep = prob >= MIN_PROB
+        if near is not None:
+            keep &= np.linalg.norm(pts - near, axis=1) < HAND_REACH_M
+        w = prob[keep] * area[keep]
+        return mean_shift_mode(pts[keep], w, bandwidth) if w.sum() >= min_area_m2 else None
+
+    # the hand first (a palm-like neck or a finger-like box away from it does not pull a part)
+    hand = mode(p[:, [PART_INDEX[q] for q in ("palm", "thumb", "fingers")]].sum(1), BANDWIDTH["hand"])
+    out: dict = {"hand": hand, "forearm": mode(p[:, PART_INDEX["forearm"]], BANDWIDTH["forearm"])}
+    for part in ("palm", "thumb", "fingers"):
+        out[part] = None if hand is None else mode(p[:, PART_INDEX[part]], BANDWIDTH[part], hand)
     palm, fingers, thumb = out["palm"], out["fingers"], out["thumb"]
     axis = None
     if palm is not None and fingers is not None and np.linalg.norm(fingers - palm) > 1e-6:
