@@ -40,7 +40,7 @@ CLIP_M = 0.3             # m: differences beyond are clipped (the far wall and t
 DEFAULT_PATH = Path(__file__).resolve().parents[1] / "data" / "parts_forest.npz"
 # mean-shift bandwidth per part, m (Shotton's per-part bandwidths: about a part's half size)
 BANDWIDTH = {"hand": 0.06, "forearm": 0.05, "palm": 0.03, "thumb": 0.02, "fingers": 0.035}
-HAND_REACH_M = 0.15      # m: a hand part's pixels lie within this of the hand's centre
+HAND_REACH_M = 0.2       # m: a hand part's pixels lie within this of the hand's centre (0.15: fewer thumb sides right)
 MAX_POINTS = 800         # a mode is sought over at most this many pixels (evenly picked)
 MIN_AREA_M2 = 1.5e-4     # a part with less probability-weighted visible area (1.5 cm²) is not found
 MIN_PROB = 0.3           # pixels below this probability of a part do not vote for its centre
@@ -302,10 +302,10 @@ def palm_towards_camera(side: str, side_sine: float) -> bool | None:
 
 
 def part_centres(depth: np.ndarray, intr: Intrinsics, probs: np.ndarray, mask: np.ndarray | None = None,
-                 min_area_m2: float = MIN_AREA_M2) -> dict:
+                 min_area_m2: float = MIN_AREA_M2, reach_m: float | None = HAND_REACH_M) -> dict:
     """{part: (3,) m camera-space centre or None} for 'hand' (palm, thumb and fingers
     together), forearm, palm, thumb and fingers (the visible surface's densest mode; the
-    hand's parts only within HAND_REACH_M of the hand's), plus 'hand_axis' (3,) unit palm →
+    hand's parts only within `reach_m` of the hand's, None = anywhere), plus 'hand_axis' (3,) unit palm →
     fingers or None and 'thumb_side' float (`thumb_side` of the three centres, 0 when one is
     missing). probs (H,W,P) from `PartClassifier.predict`; mask (H,W) bool limits the pixels."""
     depth = np.asarray(depth, np.float32)
@@ -320,8 +320,8 @@ def part_centres(depth: np.ndarray, intr: Intrinsics, probs: np.ndarray, mask: n
 
     def mode(prob, bandwidth, near=None):
         keep = prob >= MIN_PROB
-        if near is not None:
-            keep &= np.linalg.norm(pts - near, axis=1) < HAND_REACH_M
+        if near is not None and reach_m is not None:
+            keep &= np.linalg.norm(pts - near, axis=1) < reach_m
         w = prob[keep] * area[keep]
         return mean_shift_mode(pts[keep], w, bandwidth) if w.sum() >= min_area_m2 else None
 
