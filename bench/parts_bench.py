@@ -23,7 +23,9 @@ frames a part (palm, thumb, fingers) is not found; side = % frames whose thumb s
 (parts.thumb_side, the thumb centre's side of the palm→fingers axis in the image) is right,
 of the frames where the true side is clear (|sine| > 0.25; a thumb centre on the axis is
 neither); ms = predict per frame (one core), px = pixels classified.
-Real frames (tests/assets/realdata/sr305): colour overlays to build/parts_overlays/.
+Real frames (tests/assets/realdata/sr305): colour overlays to build/parts_overlays/ (the nearest
+blob, the start's hand region and the whole image classified; other grey, forearm orange,
+palm green, thumb magenta, fingers cyan; white-ringed dots the centres).
 """
 from __future__ import annotations
 
@@ -48,7 +50,7 @@ from smd_handcap.synth.part_labels import labelled_frame  # noqa: E402
 from smd_handcap.synth.real_sensor import RealSensorModel  # noqa: E402
 from smd_handcap.synth.scene_takes import make_hand  # noqa: E402
 from smd_handcap.synth.scenes import SceneTake, scene_poses  # noqa: E402
-from smd_handcap.track.init import nearest_blob  # noqa: E402
+from smd_handcap.track.init import hand_region, nearest_blob  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 ASSETS = REPO / "tests" / "assets" / "webxr-generic-hand"
@@ -62,6 +64,7 @@ KP_CENTRES = {
 }
 COLOURS = np.array([(90, 90, 90), (0, 140, 255), (60, 200, 60), (255, 60, 200), (255, 200, 0)], np.uint8)  # BGR
 CLEAR_SIDE = 0.25
+HAND_LENGTH = 0.19       # m, the built-in hand's: what the start's hand_region is given
 BAND = 0.35              # m, as track/init.nearest_blob's depth range
 
 
@@ -216,30 +219,35 @@ def overlay(depth, labels, centres, intr, scale: int = 1) -> np.ndarray:
 
 
 def real_overlays(clf, log=print) -> None:
-    """Both SR305 takes: per frame [nearest blob classified | whole image classified] to OVERLAYS."""
+    """Both SR305 takes: per frame [nearest blob classified | the start's hand region
+    (track/init.hand_region) classified | whole image classified] to OVERLAYS, centres as dots."""
     OVERLAYS.mkdir(parents=True, exist_ok=True)
     for folder in sorted(p for p in REAL.iterdir() if p.is_dir()):
         take = Take.open(folder)
         intr = take.intrinsics
         for i in range(len(take)):
             depth = take.read(i)
-            blob = nearest_blob(depth)
-            t0 = time.perf_counter()
-            lab, probs = clf.predict(depth, intr, blob)
-            ms = 1000 * (time.perf_counter() - t0)
-            c = part_centres(depth, intr, probs, blob)
-            lab_all, probs_all = clf.predict(depth, intr, None, stride=1)
-            img = np.concatenate([overlay(depth, lab, c, intr), overlay(depth, lab_all, {}, intr)], 1)
-            side = c["thumb_side"]
-            txt = (f"{folder.name} #{i}  thumb side {side:+.2f} -> palm "
-                   f"{'to camera' if side > 0 else 'away' if side < 0 else '?'} (right hand)  {ms:.0f} ms")
-            cv2.putText(img, txt, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
-            cv2.imwrite(str(OVERLAYS / f"{folder.name}_{i:02d}.png"), img)
-            counts = np.bincount(lab[lab >= 0], minlength=len(PARTS))
-            log(f"  {folder.name} #{i}: blob px {int(blob.sum())}, " + ", ".join(
-                f"{p} {100 * n / max(counts.sum(), 1):.0f}%" for p, n in zip(PARTS, counts)) +
-                f"; thumb side {side:+.2f}; {ms:.0f} ms")
-    log(f"overlays in {OVERLAYS}")
+            panels, sides = [], []
+            for name, mask in (("blob", nearest_blob(depth)), ("region", hand_region(depth, intr, HAND_LENGTH)[0])):
+                t0 = time.perf_counter()
+                lab, probs = clf.predict(depth, intr, mask)
+                ms = 1000 * (time.perf_counter() - t0)
+                c = part_centres(depth, intr, probs, mask)
+                img = overlay(depth, lab, c, intr)
+                side = c["thumb_side"]
+                cv2.putText(img, f"{name}: thumb side {side:+.2f} -> palm "
+                            f"{'to camera' if side > 0 else 'away' if side < 0 else '?'}  {ms:.0f} ms",
+                            (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
+                panels.append(img)
+                counts = np.bincount(lab[lab >= 0], minlength=len(PARTS))
+                sides.append(f"{name} {int(mask.sum())} px (" + " ".join(
+                    f"{p[:2]} {100 * n / max(counts.sum(), 1):.0f}%" for p, n in zip(PARTS, counts)) +
+                    f") side {side:+.2f} {ms:.0f} ms")
+            lab_all, _ = clf.predict(depth, intr, None)
+            panels.append(overlay(depth, lab_all, {}, intr))
+            cv2.imwrite(str(OVERLAYS / f"{folder.name}_{i:02d}.png"), np.concatenate(panels, 1))
+            log(f"  {folder.name} #{i}: " + "; ".join(sides))
+    log(f"overlays in {OVERLAYS} (a right hand, palm to the camera: thumb side > 0 is right)")
 
 
 def main(argv=None) -> int:
@@ -248,13 +256,16 @@ def main(argv=None) -> int:
     ap.add_argument("--model", type=Path, default=None)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--no-real", action="store_true")
+    ap.add_argument("--real-only", action="store_true")
     a = ap.parse_args(argv)
     clf = PartClassifier.load(a.model)
     m = clf.meta
     print(f"model: {a.model or 'shipped'}; {len(clf.forest.roots)} trees, {len(clf.forest.feature)} nodes, depth "
           f"{clf.forest.max_level}, {len(clf.forest.offsets)} features; trained on {m.get('frames')} frames, "
           f"{len(m.get('hands', []))} hands")
-    if a.quick:
+    if a.real_only:
+        pass
+    elif a.quick:
         bench_split(clf, "report", 320, 240, 3)
     else:
         for split in ("report", "tuning"):
