@@ -39,9 +39,12 @@ BACKGROUND_M = 100.0     # what a probe off the image or on an invalid pixel rea
 CLIP_M = 0.3             # m: differences beyond are clipped (the far wall and the void alike)
 DEFAULT_PATH = Path(__file__).resolve().parents[1] / "data" / "parts_forest.npz"
 # mean-shift bandwidth per part, m (Shotton's per-part bandwidths: about a part's half size)
-BANDWIDTH = {"forearm": 0.05, "palm": 0.03, "thumb": 0.02, "fingers": 0.035}
+BANDWIDTH = {"hand": 0.06, "forearm": 0.05, "palm": 0.03, "thumb": 0.02, "fingers": 0.035}
+HAND_REACH_M = 0.2       # m: a hand part's pixels lie within this of the hand's centre (0.15: fewer thumb sides right)
+MAX_POINTS = 800         # a mode is sought over at most this many pixels (evenly picked)
 MIN_AREA_M2 = 1.5e-4     # a part with less probability-weighted visible area (1.5 cm²) is not found
 MIN_PROB = 0.3           # pixels below this probability of a part do not vote for its centre
+SMOOTH_M = 0.01         # m: predict averages the probabilities over about this square (speckle out)
 FILL_PX = 1              # a hole pixel reads the nearest valid depth within this many px (sensor dropout)
 
 
@@ -85,9 +88,18 @@ class _Probe:
 
     def __call__(self, ox: np.ndarray, oy: np.ndarray, rows=slice(None)) -> np.ndarray:
         """Depth m at offsets (ox, oy) m from pixels `rows` (ox, oy broadcast against them)."""
-        u = np.clip(self.x[rows] + self.sx[rows] * ox, 0.5, self.hi_x).astype(np.int32)
-        v = np.clip(self.y[rows] + self.sy[rows] * oy, 0.5, self.hi_y).astype(np.int32)
-        return self.pad[v * self.w2 + u]
+        u = self.sx[rows] * ox
+        u += self.x[rows]
+        np.maximum(u, 0.5, out=u)                        # in place: np.clip costs three times more
+        np.minimum(u, self.hi_x, out=u)
+        v = self.sy[rows] * oy
+        v += self.y[rows]
+        np.maximum(v, 0.5, out=v)
+        np.minimum(v, self.hi_y, out=v)
+        i = v.astype(np.int32)
+        i *= self.w2
+        i += u.astype(np.int32)
+        return self.pad[i]
 
 
 def features(depth: np.ndarray, intr: Intrinsics, ys: np.ndarray, xs: np.ndarray,
@@ -117,15 +129,15 @@ class Forest:
     offsets: np.ndarray
 
     def __post_init__(self):
-        # the walk's tables: a leaf leads to itself both ways, so every pixel takes max_level steps
-        # with no masks; per node its offsets (4,) m and threshold (float32)
+        # the walk's tables: offsets (4,) m, threshold and right child per node (the left is the
+        # next node); a leaf's threshold is -inf and its right child itself, so it keeps every
+        # pixel that reached it and all pixels take max_level steps with no masks
         n = np.arange(len(self.feature))
         inner = self.feature >= 0
         f = np.maximum(self.feature, 0)
-        walk = {"left": np.where(inner, n + 1, n).astype(np.int32),
-                "right": np.where(inner, self.right, n).astype(np.int32),
-                "thr": np.where(inner, self.threshold, 0).astype(np.float32),
-                "off": [np.where(inner, self.offsets[f, k], 0).astype(np.float32) for k in range(4)]}
+        walk = [np.ascontiguousarray(np.where(inner, self.offsets[f, k], 0), np.float32) for k in range(4)]
+        walk += [np.where(inner, self.threshold, -np.inf).astype(np.float32),
+                 np.where(inner, self.right, n).astype(np.int32)]
         object.__setattr__(self, "_walk", walk)
         object.__setattr__(self, "max_level", _tree_depth(self))   # deepest leaf: the steps a walk takes
 
@@ -134,12 +146,12 @@ class Forest:
         t = len(self.roots)
         probe = _Probe(np.asarray(depth, np.float32), intr, ys, xs, repeat=t)
         node = np.repeat(self.roots.astype(np.int32), len(ys))          # (T·N,)
-        wk = self._walk
-        ux, uy, vx, vy = wk["off"]
+        ux, uy, vx, vy, thr, right = self._walk
         for _ in range(self.max_level):
             # unclipped: every threshold lies within ±CLIP_M, so the comparison is the same
-            val = probe(ux[node], uy[node]) - probe(vx[node], vy[node])
-            node = np.where(val <= wk["thr"][node], wk["left"][node], wk["right"][node])
+            val = probe(ux[node], uy[node])
+            val -= probe(vx[node], vy[node])
+            node = np.where(val <= thr[node], node + 1, right[node])
         return node.reshape(t, len(ys))
 
     def leaves_from_features(self, X: np.ndarray) -> np.ndarray:
@@ -207,9 +219,11 @@ class PartClassifier:
         return _load_cached(str(Path(path or DEFAULT_PATH).resolve()))
 
     def predict(self, depth: np.ndarray, intr: Intrinsics, mask: np.ndarray | None = None,
-                stride: int = 1) -> tuple[np.ndarray, np.ndarray]:
+                stride: int = 1, smooth_m: float = SMOOTH_M) -> tuple[np.ndarray, np.ndarray]:
         """(labels (H,W) int8 part index, -1 where not classified; probs (H,W,P) float32) for
-        the valid pixels within `mask` (H,W) bool, every `stride`-th row and column."""
+        the valid pixels within `mask` (H,W) bool, every `stride`-th row and column. The
+        probabilities are averaged over the classified pixels within a square of `smooth_m`
+        m across (at the pixels' median depth; 0 = none) before the labels are taken."""
         depth = np.nan_to_num(np.asarray(depth, np.float32), nan=0.0, posinf=0.0, neginf=0.0)
         h, w = depth.shape
         labels = np.full((h, w), -1, np.int8)
@@ -222,10 +236,19 @@ class PartClassifier:
             grid[::stride, ::stride] = True
             sel &= grid
         ys, xs = np.nonzero(sel)
-        if len(ys):
-            p = self.forest.probs(self.forest.leaves(depth, intr, ys, xs))
-            probs[ys, xs] = p
-            labels[ys, xs] = np.argmax(p, axis=1)
+        if not len(ys):
+            return labels, probs
+        probs[ys, xs] = self.forest.probs(self.forest.leaves(depth, intr, ys, xs))
+        k = int(round(intr.fx * smooth_m / float(np.median(depth[ys, xs])))) | 1 if smooth_m > 0 else 1
+        if k > 1:
+            # a box over the classified pixels only: the mask's edge is not diluted
+            k = max(k, 2 * stride + 1) | 1
+            size = (k, k)
+            n = cv2.boxFilter(sel.astype(np.float32), -1, size, normalize=False, borderType=cv2.BORDER_CONSTANT)
+            acc = np.stack([cv2.boxFilter(probs[..., c], -1, size, normalize=False, borderType=cv2.BORDER_CONSTANT)
+                            for c in range(len(PARTS))], -1)
+            probs[ys, xs] = acc[ys, xs] / n[ys, xs, None]
+        labels[ys, xs] = np.argmax(probs[ys, xs], axis=1)
         return labels, probs
 
 
@@ -238,20 +261,27 @@ def _load_cached(path: str) -> PartClassifier:
 # ---- part centres ---------------------------------------------------------------------------
 
 def mean_shift_mode(points: np.ndarray, weights: np.ndarray, bandwidth: float, seeds: int = 6,
-                    iters: int = 12) -> np.ndarray:
+                    iters: int = 8, max_points: int = MAX_POINTS) -> np.ndarray:
     """(3,) m the densest mode of points (N,3) weighted (N,): mean shift with a Gaussian of
-    `bandwidth` m from the weighted median and the `seeds` heaviest points."""
-    order = np.argsort(-weights)
-    cw = np.cumsum(weights[np.argsort(points, axis=0)], axis=0)          # per-coordinate weighted median
-    med = np.array([points[np.argsort(points[:, k])[np.searchsorted(cw[:, k], cw[-1, k] / 2)], k]
-                    for k in range(3)])
-    c = np.concatenate([med[None], points[order[:seeds]]])               # (S,3)
+    `bandwidth` m from the weighted mean and the `seeds` heaviest points, over at most
+    `max_points` of them (every k-th: the cost is seeds x points x iterations)."""
+    if len(points) > max_points:
+        step = -(-len(points) // max_points)
+        points, weights = points[::step], weights[::step]
+    heavy = np.argpartition(-weights, seeds - 1)[:seeds] if len(weights) > seeds else np.arange(len(weights))
+    mean = (weights @ points) / weights.sum()
+    c = np.concatenate([mean[None], points[heavy]])                       # (S,3)
     inv = -0.5 / bandwidth ** 2
+    pp = np.einsum("ij,ij->i", points, points)
+
+    def kernel(c):                                                        # (S,N): |p - c|² by one product
+        d2 = pp[None] - 2.0 * (c @ points.T) + np.einsum("ij,ij->i", c, c)[:, None]
+        return weights[None] * np.exp(inv * np.maximum(d2, 0.0))
+
     for _ in range(iters):
-        k = weights[None] * np.exp(inv * ((points[None] - c[:, None]) ** 2).sum(-1))   # (S,N)
+        k = kernel(c)
         c = (k @ points) / np.maximum(k.sum(1, keepdims=True), 1e-12)
-    density = (weights[None] * np.exp(inv * ((points[None] - c[:, None]) ** 2).sum(-1))).sum(1)
-    return c[int(np.argmax(density))]
+    return c[int(np.argmax(kernel(c).sum(1)))]
 
 
 def thumb_side(palm, fingers, thumb) -> float:
@@ -272,11 +302,12 @@ def palm_towards_camera(side: str, side_sine: float) -> bool | None:
 
 
 def part_centres(depth: np.ndarray, intr: Intrinsics, probs: np.ndarray, mask: np.ndarray | None = None,
-                 min_area_m2: float = MIN_AREA_M2) -> dict:
-    """{part: (3,) m camera-space centre or None} for forearm, palm, thumb and fingers (the
-    visible surface's densest mode), plus 'hand_axis' (3,) unit palm → fingers or None and
-    'thumb_side' float (`thumb_side` of the three centres, 0 when one is missing).
-    probs (H,W,P) from `PartClassifier.predict`; mask (H,W) bool limits the pixels used."""
+                 min_area_m2: float = MIN_AREA_M2, reach_m: float | None = HAND_REACH_M) -> dict:
+    """{part: (3,) m camera-space centre or None} for 'hand' (palm, thumb and fingers
+    together), forearm, palm, thumb and fingers (the visible surface's densest mode; the
+    hand's parts only within `reach_m` of the hand's, None = anywhere), plus 'hand_axis' (3,) unit palm →
+    fingers or None and 'thumb_side' float (`thumb_side` of the three centres, 0 when one is
+    missing). probs (H,W,P) from `PartClassifier.predict`; mask (H,W) bool limits the pixels."""
     depth = np.asarray(depth, np.float32)
     sel = (depth > 0) & (probs.max(-1) > 0)
     if mask is not None:
@@ -285,12 +316,20 @@ def part_centres(depth: np.ndarray, intr: Intrinsics, probs: np.ndarray, mask: n
     z = depth[ys, xs].astype(np.float64)
     pts = np.stack([(xs - intr.cx) / intr.fx * z, (ys - intr.cy) / intr.fy * z, z], 1)   # (N,3) m
     area = z ** 2 / (intr.fx * intr.fy)                                                 # m² per pixel
-    out: dict = {}
-    for part in ("forearm", "palm", "thumb", "fingers"):
-        p = probs[ys, xs, PART_INDEX[part]].astype(np.float64)
-        keep = p >= MIN_PROB
-        w = p[keep] * area[keep]
-        out[part] = (mean_shift_mode(pts[keep], w, BANDWIDTH[part]) if w.sum() >= min_area_m2 else None)
+    p = probs[ys, xs].astype(np.float64)                                                # (N,P)
+
+    def mode(prob, bandwidth, near=None):
+        keep = prob >= MIN_PROB
+        if near is not None and reach_m is not None:
+            keep &= np.linalg.norm(pts - near, axis=1) < reach_m
+        w = prob[keep] * area[keep]
+        return mean_shift_mode(pts[keep], w, bandwidth) if w.sum() >= min_area_m2 else None
+
+    # the hand first (a palm-like neck or a finger-like box away from it does not pull a part)
+    hand = mode(p[:, [PART_INDEX[q] for q in ("palm", "thumb", "fingers")]].sum(1), BANDWIDTH["hand"])
+    out: dict = {"hand": hand, "forearm": mode(p[:, PART_INDEX["forearm"]], BANDWIDTH["forearm"])}
+    for part in ("palm", "thumb", "fingers"):
+        out[part] = None if hand is None else mode(p[:, PART_INDEX[part]], BANDWIDTH[part], hand)
     palm, fingers, thumb = out["palm"], out["fingers"], out["thumb"]
     axis = None
     if palm is not None and fingers is not None and np.linalg.norm(fingers - palm) > 1e-6:
