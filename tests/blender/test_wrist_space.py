@@ -111,12 +111,19 @@ def _fingers_ok(scene, arm, names, model, params):
         assert err <= 5.0, f"frame {i + 1}: fingers {err:.2f} mm from the take"
 
 
-def test_world_space_follows_the_camera_view_while_the_chest_turns(ext, scene):
-    arm, names = _body(ext)
+def _baked(ext, scene, arm, names, wrist, reference=""):
+    """(params, the body's bones, their poses before, the model) of the take baked onto `arm`
+    with the wrist in `wrist`'s space."""
     params = _motion()
     body = _body_bones(arm, names)
     before = _poses(scene, arm, body)
-    model, _ = _bake(ext, arm, params, "WORLD")
+    model, _ = _bake(ext, arm, params, wrist, reference)
+    return params, body, before, model
+
+
+def test_world_space_follows_the_camera_view_while_the_chest_turns(ext, scene):
+    arm, names = _body(ext)
+    params, body, before, model = _baked(ext, scene, arm, names, "WORLD")
     err = _mm(_rig_hand_frames(scene, arm, names), _take_hand_frames(model, params))
     assert err <= 5.0, f"wrist {err:.2f} mm from the take in world space"
     _assert_unchanged(before, _poses(scene, arm, body))
@@ -128,7 +135,6 @@ def test_reference_space_carries_the_take_along_with_the_reference(ext, scene, k
     import bpy
     from mathutils import Euler, Vector
     arm, names = _body(ext)
-    params = _motion()
     if kind == "bone":
         reference = _CHEST
         ref = _world(scene, arm, bone=_CHEST)
@@ -141,9 +147,7 @@ def test_reference_space_carries_the_take_along_with_the_reference(ext, scene, k
             prop.keyframe_insert("location", frame=f)
         reference = "Prop"
         ref = _world(scene, prop)
-    body = _body_bones(arm, names)
-    before = _poses(scene, arm, body)
-    model, _ = _bake(ext, arm, params, "REFERENCE", reference)
+    params, body, before, model = _baked(ext, scene, arm, names, "REFERENCE", reference)
     carry = ref[:, :3, :3] @ np.linalg.inv(ref[0, :3, :3])[None]
     want = carry @ _take_hand_frames(model, params)
     got = _rig_hand_frames(scene, arm, names)
@@ -158,10 +162,7 @@ def test_reference_space_carries_the_take_along_with_the_reference(ext, scene, k
 def test_parent_space_is_the_takes_wrist_motion_under_the_forearm(ext, scene):
     from smd_handcap.model import kinematics
     arm, names = _body(ext)
-    params = _motion()
-    body = _body_bones(arm, names)
-    before = _poses(scene, arm, body)
-    model, _ = _bake(ext, arm, params, "RELATIVE")
+    params, body, before, model = _baked(ext, scene, arm, names, "RELATIVE")
     pb = arm.pose.bones[names["palm"]]
     local = []
     for f in range(1, FRAMES + 1):
