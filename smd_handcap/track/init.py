@@ -85,7 +85,6 @@ def _grown(depth, intr, hand_length, blob):
 OPEN_SHARE = 0.3     # a region past a join whose outline goes on into more surface over this
                      #   share is a patch of a larger one (a body), not a hand
 DEEP_BLOB = 0.7      # m: the depth range of the surface whose far ends are looked at
-EXTREMITIES = 4      # far ends of the surface looked at for the hand
 HAND_AREA = 0.3                  # in hand lengths²: a hand with a little forearm, seen from the front
 MIN_AREA, MAX_AREA = 0.04, 0.5   # a candidate's area in the image plane, in hand lengths² (a
                                  #   hand seen edge-on is about 0.1, an open hand with a little forearm 0.3;
@@ -241,7 +240,7 @@ def estimate_from_region(depth, intr, hand_length, blob, cut) -> BlobEstimate | 
     return BlobEstimate(mask=mask, centre=centre, normal=normal, up=up, candidates=tuple(candidates))
 
 
-def part_probs(depth: np.ndarray, intr: Intrinsics, hand_length: float) -> np.ndarray:
+def part_probs(depth: np.ndarray, intr: Intrinsics) -> np.ndarray:
     """(H,W,P) the part classifier's probabilities (depth/parts.py) over the surface the hand
     may be on (`nearest_blob` DEEP_BLOB deep), every other pixel (the smoothing fills in)."""
     blob = nearest_blob(depth, DEEP_BLOB)

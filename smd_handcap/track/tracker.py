@@ -240,15 +240,8 @@ class Tracker:
         if self._share_on(blob.obs, p) < 0.5:
             # the search found the hand elsewhere (another of init.hand_regions): the two
             # compared as the search compares its places, each on its own segmentation
-            if self._place_score(depth, q, blob) < s.doubt.margin * self._place_score(depth, p, problem):
-                self._doubt_needed = s.doubt.frames
-                self._steps_from_curvature(blob, q)
-                self.params = None
-                blob.last_fit = blob.fit_report(q)
-                return q, iters + more, blob
-            self._doubt_needed = s.doubt.cooldown
-            self.opt = optimiser
-            return p, iters + more, problem
+            taken = self._place_score(depth, q, blob) < s.doubt.margin * self._place_score(depth, p, problem)
+            return self._opinion_taken(taken, q, blob, p, problem, iters + more, optimiser)
         best = (blob.fit_report(q).badness, q, blob)
         # the long fingers curled / opened, the thumb left as tracked: a thumb curled out of
         # sight behind the palm costs nothing there, and once swapped in it stayed curled
@@ -267,15 +260,23 @@ class Tracker:
                 best = (score, q2, own)
         self._calibration_paused = False
         theirs, q, winner = best
-        if theirs < s.doubt.margin * blob.fit_report(p).badness:
-            self._doubt_needed = s.doubt.frames
+        taken = theirs < s.doubt.margin * blob.fit_report(p).badness
+        return self._opinion_taken(taken, q, winner, p, problem, iters + more, optimiser)
+
+    def _opinion_taken(self, taken, q, winner, p, problem, iters, optimiser):
+        """(params, iterations, problem) after a second opinion: its pose q on `winner` if
+        `taken`, else the tracked p with the optimiser's step sizes as before it was asked;
+        then the wait before the next (`doubt.frames`, or `doubt.cooldown` after a lost one)."""
+        d = self.settings.doubt
+        if taken:
+            self._doubt_needed = d.frames
             self._steps_from_curvature(winner, q)
             self.params = None                     # no velocity from the pose it replaces
             winner.last_fit = winner.fit_report(q)
-            return q, iters + more, winner
-        self._doubt_needed = s.doubt.cooldown
+            return q, iters, winner
+        self._doubt_needed = d.cooldown
         self.opt = optimiser                       # the track goes on as if never asked
-        return p, iters + more, problem
+        return p, iters, problem
 
     def _is_doubtful(self, fit) -> bool:
         d = self.settings.doubt
@@ -699,22 +700,20 @@ class Tracker:
         # arm, another surface) that the part classifier calls hand (any patch of a body, a
         # box, fits a flat hand somehow), the best kept by fit over that share
         s = self.settings.init
-        best, total, parts = None, 0, None
+        best, total = None, 0
         for k, est in enumerate(init.estimates(depth, self.intr, self.hand_length * self.scale, s.regions)):
-            share = 1.0
-            if k > 0:
-                parts = self._part_probs(depth)
-                share = init.hand_share(parts, est.mask)
-                if share < s.hand_share:
-                    continue
+            # (the classifier only when a second place is looked at: the first alone needs no share)
+            share = init.hand_share(self._part_probs(depth), est.mask) if k > 0 else None
+            if share is not None and share < s.hand_share:
+                continue
             got = self._initialise_on(depth, est)
             if got is None:
                 continue
             total += got[2]
             if k == 0 and not self._is_doubtful(got[0]):
                 return got[1], total, got[3]
-            if k == 0 and s.regions > 1:
-                share = init.hand_share(self._part_probs(depth), est.mask)
+            if share is None:
+                share = init.hand_share(self._part_probs(depth), est.mask) if s.regions > 1 else 1.0
             score = got[0].badness / max(share, 0.05)
             if best is None or score < best[0]:
                 best = (score, got)
@@ -731,7 +730,7 @@ class Tracker:
     def _part_probs(self, depth) -> np.ndarray:
         """`init.part_probs` of this frame, made once per frame."""
         if self._parts is None or self._parts[0] is not depth:
-            self._parts = (depth, init.part_probs(depth, self.intr, self.hand_length * self.scale))
+            self._parts = (depth, init.part_probs(depth, self.intr))
         return self._parts[1]
 
     @staticmethod
@@ -806,7 +805,7 @@ class Tracker:
         self._calibration_paused = False
         if own is not None and problem.fit_report(q).badness < fit.badness:
             return own.fit_report(q), q, total, own
-        return problem.fit_report(p), p, total, problem
+        return fit, p, total, problem
 
 
 def recentred(model: HandModel, p: np.ndarray, old_scale: float, new_scale: float) -> np.ndarray:

@@ -95,7 +95,7 @@ def test_an_arm_nearest_the_camera_is_followed_to_its_hand(tmp_path):
     on_hand = np.array([(r & hand).sum() / hand.sum() for r in regions])
     assert on_hand.max() > 0.9
     # the part classifier tells the hand from the patches of body, which fit a flat hand too
-    parts = init.part_probs(depth, take.intrinsics, length)
+    parts = init.part_probs(depth, take.intrinsics)
     said = np.array([init.hand_share(parts, r) for r in regions])
     assert said[np.argmax(on_hand)] > 0.6 and np.all(said[on_hand < 0.05] < 0.3)
     r = tracker.track(take.read(0))
