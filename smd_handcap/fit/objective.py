@@ -401,6 +401,11 @@ class DepthProblem:
         r, matched, _ = residuals_t(self.obs, np.ascontiguousarray(seen.T), self.settings.edge_px,
                                     self.occlusion_of(np.flatnonzero(vis)))
         rms = float(np.sqrt(np.vdot(r, r) / len(seen)))
+        # on the hand: on a hand pixel, or off the silhouette by less than coverage_px (the
+        # residual past edge_px is what is left of the lateral distance off it)
+        slack = max(self.settings.coverage_px - self.settings.edge_px, 0.0) / self.obs.intr.fx
+        off = np.sqrt(r[0] * r[0] + r[1] * r[1]) > slack * seen[:, 2]
+        on_hand = matched | ~off
         # share of (a fixed sample of) hand pixels within 1 cm of the visible model surface
         pixels = self._data_pixels
         if len(pixels):
@@ -412,7 +417,7 @@ class DepthProblem:
             explained = float(np.mean(np.isfinite(dist)))
         else:
             explained = 0.0
-        return FitReport(rms, float(matched.mean()), explained)
+        return FitReport(rms, float(on_hand.mean()), explained)
 
 
 class FitReport(tuple):

@@ -18,6 +18,8 @@ class SamplingSettings:
 class ObjectiveSettings:
     robust: float | None = 0.02       # Huber threshold on residuals, m; None = least squares
     edge_px: float = 1.5              # no background pull within this many px of the silhouette
+    coverage_px: float = 2.5          # a model point this near a hand pixel counts as on the hand
+                                      #   (fit reports: sensors lose a hand's rim, 1-2 px)
     occlusion: float = 0.02           # m: a model point this far behind the observed surface is
                                       #   taken as hidden in the data, no pull (0: off)
     data_points: int = 20             # data -> model pairs per visibility pass (0: off)

@@ -710,10 +710,12 @@ class Tracker:
             if got is None:
                 continue
             total += got[2]
-            if k == 0 and not self._is_doubtful(got[0]):
-                return got[1], total, got[3]
             if share is None:
                 share = init.hand_share(self._part_probs(depth), est.mask) if s.regions > 1 else 1.0
+            # a clear fit on the likeliest place is the hand, if the classifier says so too
+            # (a sleeve's or a box's end fits a hand clearly enough)
+            if k == 0 and not self._is_doubtful(got[0]) and share >= s.hand_share:
+                return got[1], total, got[3]
             score = got[0].badness / max(share, 0.05)
             if best is None or score < best[0]:
                 best = (score, got)

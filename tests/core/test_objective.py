@@ -64,6 +64,24 @@ def test_true_pose_is_near_zero_residual(frame):
     assert prob.fit_report(shifted).rms > 5 * fit.rms
 
 
+def test_coverage_forgives_a_rim_the_sensor_lost(frame):
+    """A sensor loses a hand's rim (grazing skin, flying pixels taken out): the true pose on
+    a frame with its silhouette eroded by 1 px is still on the hand by `coverage_px`, not
+    without it; a pose 2 cm to the side is off it either way."""
+    import cv2
+    model, intr, p, depth = frame
+    inner = cv2.erode((depth > 0).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    eroded = (model, intr, p, np.where(inner, depth, 0.0))
+    strict, _ = make_problem(eroded, robust=None, data_points=0, coverage_px=0.0)
+    kind, _ = make_problem(eroded, robust=None, data_points=0, coverage_px=2.5)
+    for prob in (strict, kind):
+        prob.update_visibility(p)
+    assert kind.fit_report(p).coverage > max(0.95, strict.fit_report(p).coverage + 0.05)
+    aside = p.copy()
+    aside[0] += 0.02
+    assert kind.fit_report(aside).coverage < 0.8
+
+
 def test_background_points_get_no_depth_match(frame):
     """§3.2: a point over background is pulled to the nearest pixel with depth, r_z = 0."""
     model, intr, p, depth = frame
