@@ -32,6 +32,7 @@ class BlobEstimate:
     normal: np.ndarray      # (3,) unit plane normal towards the camera
     up: np.ndarray          # (3,) unit wrist -> fingers direction in the palm plane
     candidates: tuple = ()  # further palm-centre guesses (3,) along the hand's axis
+    region: np.ndarray | None = None   # (H,W) bool the region it was made on (hand and arm)
 
 
 def nearest_blob(depth: np.ndarray, depth_range: float = 0.35) -> np.ndarray:
@@ -237,7 +238,58 @@ def estimate_from_region(depth, intr, hand_length, blob, cut) -> BlobEstimate | 
     normal = vt2[2] if vt2[2, 2] < 0 else -vt2[2]
     up = up - normal * (up @ normal)
     up /= np.linalg.norm(up)
-    return BlobEstimate(mask=mask, centre=centre, normal=normal, up=up, candidates=tuple(candidates))
+    return BlobEstimate(mask=mask, centre=centre, normal=normal, up=up, candidates=tuple(candidates),
+                        region=blob)
+
+
+PARTS_WRIST = 0.45   # hand lengths below the palm's centre: where estimate_from_parts cuts the arm
+PARTS_REACH = 0.8    # hand lengths around it: the whole hand, open
+
+
+def estimate_from_parts(depth, intr, hand_length, probs, region) -> BlobEstimate | None:
+    """The palm where the part classifier puts it in `region (H,W) bool`: its palm centre,
+    the axis palm -> fingers (or forearm -> palm), the normal a plane fit around the centre;
+    the mask the region's pixels within PARTS_REACH hand lengths of the centre, above a cut
+    PARTS_WRIST below it, joined to the centre. Where the blob's geometry puts the palm on
+    the thickest part, a limb beside the hand (an upper arm) can be thicker; the classifier
+    tells arm from hand. None when it finds no palm or no direction."""
+    from ..depth.parts import part_centres
+    c = part_centres(depth, intr, probs, mask=region)
+    centre = c["palm"] if c["palm"] is not None else c["hand"]
+    if centre is None:
+        return None
+    ys, xs = np.nonzero(region & (depth > 0))
+    z = depth[ys, xs]
+    pts = np.stack([(xs - intr.cx) * z / intr.fx, (ys - intr.cy) * z / intr.fy, z], -1)
+    # the direction from the arm next to the palm (curled fingers put their centre beside or
+    # below the palm's; an upper arm further off has forearm pixels too)
+    arm = ((probs[ys, xs, PART_INDEX["forearm"]] >= 0.5)
+           & (np.linalg.norm(pts - centre, axis=1) < PARTS_REACH * hand_length))
+    up = c["hand_axis"]
+    if arm.sum() >= 20 and np.linalg.norm(centre - pts[arm].mean(0)) > 0.02:
+        up = (centre - pts[arm].mean(0)) / np.linalg.norm(centre - pts[arm].mean(0))
+    if up is None:
+        return None
+    keep = ((np.linalg.norm(pts - centre, axis=1) < PARTS_REACH * hand_length)
+            & ((pts - centre) @ up > -PARTS_WRIST * hand_length))
+    mask = np.zeros_like(region)
+    mask[ys[keep], xs[keep]] = True
+    n, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+    near = keep & (np.linalg.norm(pts - centre, axis=1) < 0.02)
+    if n < 2 or not near.any():
+        return None
+    hits = np.bincount(labels[ys[near], xs[near]], minlength=n)
+    hits[0] = 0
+    mask &= labels == int(np.argmax(hits))
+    local = pts[mask[ys, xs] & (np.linalg.norm(pts - centre, axis=1) < 0.035)]
+    if len(local) < 10 or mask.sum() < 50:
+        return None
+    _, _, vt = np.linalg.svd(local - local.mean(0), full_matrices=False)
+    normal = vt[2] if vt[2, 2] < 0 else -vt[2]
+    up = up - normal * (up @ normal)
+    if np.linalg.norm(up) < 1e-6:
+        return None
+    return BlobEstimate(mask=mask, centre=centre, normal=normal, up=up / np.linalg.norm(up), region=region)
 
 
 def part_probs(depth: np.ndarray, intr: Intrinsics) -> np.ndarray:

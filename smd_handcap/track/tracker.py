@@ -701,7 +701,7 @@ class Tracker:
         # box, fits a flat hand somehow), the best kept by fit over that share
         s = self.settings.init
         best, total = None, 0
-        for k, est in enumerate(init.estimates(depth, self.intr, self.hand_length * self.scale, s.regions)):
+        for k, est in enumerate(self._places(depth)):
             # (the classifier only when a second place is looked at: the first alone needs no share)
             share = init.hand_share(self._part_probs(depth), est.mask) if k > 0 else None
             if share is not None and share < s.hand_share:
@@ -722,6 +722,18 @@ class Tracker:
         if best is None:
             return None, 0, None
         return best[1][1], total, best[1][3]
+
+    def _places(self, depth):
+        """Yields the search's places (`init.estimates`), the likeliest first; while
+        `init.regions` > 1, the part classifier's palm on the likeliest place's region second
+        (`init.estimate_from_parts`), asked for only if the first did not end the search."""
+        length = self.hand_length * self.scale
+        for k, est in enumerate(init.estimates(depth, self.intr, length, self.settings.init.regions)):
+            yield est
+            if k == 0 and self.settings.init.regions > 1 and est.region is not None:
+                parts = init.estimate_from_parts(depth, self.intr, length, self._part_probs(depth), est.region)
+                if parts is not None:
+                    yield parts
 
     def _place_score(self, depth, p, problem) -> float:
         """Lower is likelier the hand: the fit's badness at p over the share of its

@@ -104,3 +104,26 @@ def test_an_arm_nearest_the_camera_is_followed_to_its_hand(tmp_path):
     r1 = off.track(take.read(0))
     assert r1.lost or np.linalg.norm(r1.keypoints - gt["keypoints"][0], axis=1).mean() > 0.05   # one place only
     assert np.linalg.norm(r.keypoints - gt["keypoints"][0], axis=1).mean() < 0.025
+
+
+@pytest.mark.slow
+def test_a_limb_beside_the_hand_is_told_from_it_by_the_part_classifier(tmp_path):
+    """A body take of the tuning split (seed 61): the upper arm rises beside the hand from
+    the elbow, one region with hand and forearm, and thicker than the palm. The blob's
+    geometry puts the palm on the upper arm; the classifier's palm
+    (`init.estimate_from_parts`) is on the hand, and the tracker's first frame with it."""
+    spec = TakeSpec("tuning", "body", "varied:1:right", "tap", 61, frames=1)
+    path = write_eval_take(tmp_path / "take", spec, ASSETS)
+    take, gt = Take.open(path), np.load(path / "gt.npz")
+    tracker = Tracker(default_hand("right"), take.intrinsics)
+    depth = tracker._without_planes(take.read(0))
+    hand = gt["hand_mask"][0] & (depth > 0)
+    first = next(iter(init.estimates(depth, take.intrinsics, tracker.hand_length, 4)))
+    assert (first.mask & hand).sum() < 0.1 * hand.sum()                 # the upper arm
+    parts = init.estimate_from_parts(depth, take.intrinsics, tracker.hand_length,
+                                     init.part_probs(depth, take.intrinsics), first.region)
+    assert (parts.mask & hand).sum() > 0.85 * hand.sum() and (parts.mask & ~hand).sum() < 0.3 * parts.mask.sum()
+    palm = gt["keypoints"][0][[0, 5, 9, 13, 17]].mean(0)
+    assert np.linalg.norm(parts.centre - palm) < 0.4 * np.linalg.norm(first.centre - palm)
+    r = tracker.track(take.read(0))
+    assert not r.lost and np.linalg.norm(r.keypoints - gt["keypoints"][0], axis=1).mean() < 0.025
