@@ -19,6 +19,7 @@ hand of the take's side as the model.
   skeleton) the tracked model explains, residual, ms/frame, frame 0's thumb tip and
   fingertips against the by-eye pose, mirrored or not.
 - Sensor ablation (full run): the built-in hand in the plain scene with each artefact alone.
+- Speed (full run): per-frame ms on 60-frame tuning takes, calibration on and off.
 
 Columns: mean = mean keypoint error mm (lost frames included as tracked), <20 = % frames
 whose worst keypoint is under 20 mm, lost = frames called lost, ms med / p95 per frame (both
@@ -211,12 +212,43 @@ def ablation(frames: int):
         print(fmt(label, False, synthetic_row(path, False, overlay_frames=(0,), tag="")), flush=True)
 
 
+SPEED_SCENES = ("plain", "desk_top", "sleeve", "body")
+SLOW_MS = 150.0          # issue 17's p95 target a frame
+
+
+def speed_table(frames: int = 60):
+    """Per-frame time on longer takes of the tuning split (both ways, one core), the tracker's
+    defaults against calibration off (`size_frames`, `digit_frames`, `shape_frames` 0: the
+    hand's size and shape as given), so the ratio in one run says what calibration costs;
+    the share of frames over SLOW_MS and the slowest frames say where the p95 goes."""
+    from smd_handcap.track.settings import TrackerSettings
+    specs = [s for s in split_specs("tuning", frames) if s.scene in SPEED_SCENES]
+    off = TrackerSettings().changed(calibration__size_frames=0, calibration__digit_frames=0,
+                                    calibration__shape_frames=0)
+    print(f"\nSpeed: tuning-split takes x {frames} frames, both ways, one core; defaults / calibration off")
+    print(f"{'take':44s} {'calib':5s} {'mean':>6s} {'lost':>4s} {'ms med':>6s} {'p95':>6s} "
+          f"{'>150':>5s}  slowest frames (ms)")
+    for spec in specs:
+        path = eval_take(spec)
+        gt = np.load(path / "gt.npz")
+        for label, settings in (("on", None), ("off", off)):
+            take = Take.open(path)
+            results = track_take_both_ways(take, default_hand(spec.side), settings)
+            m = other_world.summarise(results, gt["keypoints"])
+            ms = np.array([r.seconds for r in results]) * 1000
+            slow = ", ".join(f"f{i} {ms[i]:.0f}" for i in np.argsort(ms)[::-1][:4])
+            print(f"{spec.scene + ' ' + spec.hand + ' ' + spec.motion:44s} {label:5s} {m['mean_mm']:6.1f} "
+                  f"{m['lost']:4d} {m['ms_median']:6.0f} {m['ms_p95']:6.0f} "
+                  f"{np.mean(ms > SLOW_MS) * 100:4.0f}%  {slow}", flush=True)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help=f"scenes {', '.join(QUICK_SCENES)}, 5 frames")
     ap.add_argument("--frames", type=int, default=8, help="frames per synthetic take")
     ap.add_argument("--no-real", action="store_true")
     ap.add_argument("--splits", default="tuning,report")
+    ap.add_argument("--speed-frames", type=int, default=60, help="frames per take of the speed table (0: none)")
     args = ap.parse_args(argv)
     t0 = time.time()
     frames = 5 if args.quick else args.frames
@@ -231,6 +263,8 @@ def main(argv=None):
         real_table()
     if not args.quick:
         ablation(6)
+        if args.speed_frames:
+            speed_table(args.speed_frames)
     print(f"\n(evaluation took {time.time() - t0:.0f} s; overlays in {OVERLAYS.relative_to(REPO)}/)")
 
 

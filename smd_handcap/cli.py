@@ -93,6 +93,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--digit-lengths", type=_non_negative_int, metavar="N",
                    help="after the hand size, vote each digit's length over N frames "
                         "(default 16; 0: the model's proportions as they are)")
+    t.add_argument("--shape-frames", type=_non_negative_int, metavar="N",
+                   help="after the hand size, vote palm length, palm width and thickness over N "
+                        "frames (default 0: off; about 0.5 s a voting frame)")
     t.add_argument("--size-frames", type=_non_negative_int, metavar="N",
                    help="vote the hand's size over N frames (default 10; 0: the model's size and "
                         "proportions as they are, no digit votes either: a hand from --save-hand)")
@@ -271,6 +274,8 @@ def cmd_track(args) -> int:
         settings.solve.iterations = args.iterations
     if args.digit_lengths is not None:
         settings.calibration.digit_frames = args.digit_lengths
+    if args.shape_frames is not None:
+        settings.calibration.shape_frames = args.shape_frames
     meta = {"tool": "smd_handcap track", "take": str(take.root.resolve()), "take_frames": len(take),
             "model": model_name, "side": model.side, "init_keypoints": args.init_keypoints,
             "init_frame": init_frame if init_kp is not None else None,

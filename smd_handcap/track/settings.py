@@ -65,12 +65,14 @@ class InitSettings:
 @dataclass
 class CalibrationSettings:
     size_frames: int = 10             # frames whose votes fix the hand size (0: off)
+    vote_every: int = 2               # calibration looks at every k-th frame (its votes cost a frame 2-3x)
     digit_frames: int = 16            # then frames whose votes fix each digit's length (0: off)
     digit_max_flex: float = 30.0      # deg: a digit votes while its two flexions sum to less
     digit_min_seen: float = 0.3       #   and this share of its points is visible
     digit_min_votes: int = 3          # a digit's length changes once it has this many votes
-    shape_frames: int = 10            # frames looked at after the size (a frame that fits badly counts)
-                                      #   for votes on palm length, width, thickness (fit/shape.py; 0: off)
+    shape_frames: int = 0             # frames looked at after the size (a frame that fits badly counts)
+                                      #   for votes on palm length, width, thickness (fit/shape.py; 0: off;
+                                      #   ~0.5 s a voting frame, and no tracking gain measured)
     shape_min_votes: int = 3          # a shape factor changes once it has this many votes,
     shape_noise: float = 2.0          #   their median off 1 by this many times its own noise
     shape_facing: float = 0.7         # palm length and width vote with the palm within acos(this) of
@@ -91,6 +93,7 @@ class LostSettings:
     residual_mm: float = 8.0          # rms residual of visible model points above this: lost,
     residual_ratio: float = 2.0       #   and above this many times the take's fit level
     floor_frames: int = 15            # the take's fit level: the median rms of its last frames that
+    floor_min_frames: int = 5         #   once this many have (a few frames' level is not the take's),
     floor_max: float = 0.007          #   fit (coverage, explained), m at most (a hand that is not the
                                       #   model's fits a few mm worse everywhere: its gates follow)
     coverage: float = 0.55            # share of visible model points on hand pixels below this: lost
@@ -105,7 +108,8 @@ class DoubtSettings:
     residual_ratio: float = 1.4       #   this many times the take's fit level),
     explained: float = 0.8            #   or hand pixels explained below this,
     coverage: float = 0.85            #   or less of the visible model on hand pixels than this
-    cooldown: int = 10                # doubtful frames before asking again after a lost opinion
+    cooldown: int = 10                # doubtful frames before asking again after a lost opinion,
+    backoff: int = 3                  #   doubled after each of this many more lost in a row (0: off)
     turn: float = 20.0                # degrees: also the tracked palm turned this much about each axis
     margin: float = 0.7               # a second opinion replaces the track this much better
 

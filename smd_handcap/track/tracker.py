@@ -78,6 +78,7 @@ class Tracker:
         self._thumb_pose = None     # (26,) the last tracked pose with the thumb in sight
         self._doubt = 0             # doubtful frames in a row (see _second_opinion)
         self._doubt_needed = self.settings.doubt.frames
+        self._opinions_lost = 0     # second opinions lost in a row (each doubles the wait)
         self._fits: list[float] = []     # rms m of the frames that fit (`fit_level`)
         self._plane_rng = np.random.default_rng(s.seed)      # RANSAC's draws (depth/planes.py)
         self._size_looks: list[float] = []   # rms m of the frames looked at for a size vote
@@ -221,12 +222,16 @@ class Tracker:
         solves from the tracked pose with its palm turned (`doubt.turn`) and with its long
         fingers curled and open; the best replaces the tracked pose if it fits clearly better (all
         judged on the blob's own segmentation, which does not depend on the tracked pose).
-        A second opinion that loses waits `doubt.cooldown` doubtful frames before the next."""
+        A second opinion that loses waits `doubt.cooldown` doubtful frames before the next,
+        twice as long after each more lost in a row (`doubt.backoff` times), until a clear frame."""
         s = self.settings
         if self._is_doubtful(problem.last_fit):
             self._doubt += 1
         else:
             self._doubt = 0
+            if self._opinions_lost:
+                self._opinions_lost = 0
+                self._doubt_needed = min(self._doubt_needed, s.doubt.cooldown)
         if self._doubt < self._doubt_needed:
             return p, iters, problem
         self._doubt = 0
@@ -270,11 +275,15 @@ class Tracker:
         d = self.settings.doubt
         if taken:
             self._doubt_needed = d.frames
+            self._opinions_lost = 0
             self._steps_from_curvature(winner, q)
             self.params = None                     # no velocity from the pose it replaces
             winner.last_fit = winner.fit_report(q)
             return q, iters, winner
-        self._doubt_needed = d.cooldown
+        # a track that keeps winning is right and its doubt is the data's (a hand that is not
+        # the model, a body behind it): the wait doubles with each opinion lost in a row
+        self._doubt_needed = d.cooldown * 2 ** min(self._opinions_lost, d.backoff)
+        self._opinions_lost += 1
         self.opt = optimiser                       # the track goes on as if never asked
         return p, iters, problem
 
@@ -305,11 +314,13 @@ class Tracker:
     def fit_level(self) -> float | None:
         """m: the take's own fit level, the median rms residual of its last frames that fit
         (`lost.floor_frames`; coverage and explained share as a clear track has them), at most
-        `lost.floor_max`; None before the first such frame. A hand that is not the model (a
+        `lost.floor_max`; None before `lost.floor_min_frames` such frames. A hand that is not the model (a
         real one) fits a few mm worse on every frame, right or wrong: the residual gates follow."""
         s = self.settings.lost
         fits = self._fits[-s.floor_frames:]
-        return min(float(np.median(fits)), s.floor_max) if fits else None
+        # (a level of a few frames is theirs, not the take's: a hand started back to front
+        # fits at 5-6 mm with 90 % coverage, and made its own gates within two frames)
+        return min(float(np.median(fits)), s.floor_max) if len(fits) >= s.floor_min_frames else None
 
     def residual_gate(self, absolute: float, ratio: float) -> float:
         """m: a residual threshold, `absolute` m or `ratio` times the take's fit level."""
@@ -478,6 +489,8 @@ class Tracker:
         the size, at poses fitted with a hand of the wrong size, the lengths came out wrong.
         Returns p, its wrist moved if the size changed (`recentred`)."""
         c = self.settings.calibration
+        if (self.frame - 1) % max(1, c.vote_every):
+            return p                   # (votes from every k-th frame: more varied poses, half the cost)
         vote_rms, keep_rms = (self.residual_gate(r, c.floor_ratio) for r in (c.vote_rms, c.keep_rms))
         fit = problem.fit_report(p)
         if self._sizing:

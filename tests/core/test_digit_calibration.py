@@ -108,9 +108,11 @@ def test_tracker_votes_digit_lengths_once_the_size_is_known(model, tmp_path):
     synth.synth_take(tmp_path, "tap", frames=10, width=320, height=240, seed=1, digit_scale=LONG_INDEX)
     take = Take.open(tmp_path)
     # (shape votes off: they too reshape the model, test_shape_calibration.py has them)
+    # (every frame looked at: the votes' spacing is test_tracker_looks_at_every_kth_frame's)
     tracker = Tracker(model, take.intrinsics, TrackerSettings().changed(calibration__size_frames=2,
                                                                         calibration__digit_frames=6,
-                                                                        calibration__shape_frames=0))
+                                                                        calibration__shape_frames=0,
+                                                                        calibration__vote_every=1))
     for frame in take.frames():
         tracker.track(frame.depth)
     assert len(tracker._scale_estimates) == 2 and len(tracker._digit_estimates) == 6
@@ -142,9 +144,26 @@ def test_a_hand_seen_from_the_back_does_not_vote(model, tmp_path):
     synth.synth_take(tmp_path, "behind", frames=6, width=320, height=240, seed=1)
     take = Take.open(tmp_path)
     tracker = Tracker(model, take.intrinsics,
-                      TrackerSettings().changed(calibration__size_frames=2, calibration__digit_frames=3))
+                      TrackerSettings().changed(calibration__size_frames=2, calibration__digit_frames=3,
+                                                calibration__vote_every=1))
     for frame in take.frames():
         r = tracker.track(frame.depth)
     assert not init.palm_faces_camera(model, r.params)
     assert len(tracker._digit_estimates) == 3 and tracker._digit_estimates == [{}, {}, {}]
     assert tracker.model is model
+
+
+def test_tracker_looks_at_every_kth_frame(model, tmp_path):
+    """`calibration.vote_every`: the size is looked at on frames 1, 1 + k, ... only (a vote
+    costs a frame two to three times its tracking)."""
+    from smd_handcap.io.take import Take
+    synth.synth_take(tmp_path, "tap", frames=6, width=160, height=120, seed=2)
+    take = Take.open(tmp_path)
+    looks = {}
+    for k in (1, 2, 3):
+        tracker = Tracker(model, take.intrinsics, TrackerSettings().changed(calibration__size_frames=20,
+                                                                            calibration__vote_every=k))
+        for frame in take.frames():
+            tracker.track(frame.depth)
+        looks[k] = len(tracker._size_looks)
+    assert looks == {1: 6, 2: 3, 3: 2}

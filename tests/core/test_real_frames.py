@@ -37,7 +37,7 @@ def test_the_first_real_frame_is_the_hand_and_not_mirrored(first_frame):
 
 
 def test_the_take_s_fit_level_sets_its_gates():
-    """Gates are the absolute thresholds until frames fit, then follow the take's own level
+    """Gates are the absolute thresholds until enough frames fit, then follow the take's own level
     (the median rms of its fitting frames, capped): a real hand that fits a few mm worse than
     the model on every frame is not called lost for it."""
     take = Take.open(REAL / "sr305_s0_231615")
@@ -46,6 +46,8 @@ def test_the_take_s_fit_level_sets_its_gates():
     assert tracker.fit_level is None
     assert tracker.residual_gate(lost.residual_mm / 1000, lost.residual_ratio) == lost.residual_mm / 1000
     tracker._fits += [0.006, 0.0065, 0.007]
+    assert lost.floor_min_frames > 3 and tracker.fit_level is None   # a few frames are not the take
+    tracker._fits += [0.006, 0.007]
     assert tracker.fit_level == pytest.approx(0.0065)
     assert tracker.residual_gate(0.008, 2.0) == pytest.approx(0.013)
     tracker._fits += [0.02] * 10

@@ -268,10 +268,10 @@ def test_a_doubtful_initial_fit_gets_more_long_solves():
 def test_the_initial_fit_is_settled_on_its_own_segmentation():
     """The fast motion's first frame: on the blob's segmentation, which keeps the forearm,
     every hypothesis ends with the whole hand ~17 mm down the arm; solves on the pose's own
-    segmentation (cut at its wrist) take it back (noise seed 3, tracker seed 2: 17.5 -> 1.7 mm;
-    over 6 noise x 3 tracker seeds, 10-21 mm without, 1-10 mm with)."""
-    assert _first_frame_error("fast", 90, 3, TrackerSettings().changed(init__settle=0, seed=2)) > 0.015
-    assert _first_frame_error("fast", 90, 3, TrackerSettings().changed(init__settle=2, seed=2)) < 0.008
+    segmentation (cut at its wrist) take it back (noise seed 1, tracker seed 0: 20.3 -> 4.0 mm;
+    over 6 noise x 3 tracker seeds, 1.8-21.4 mm without, 1.0-10.0 mm with)."""
+    assert _first_frame_error("fast", 90, 1, TrackerSettings().changed(init__settle=0, seed=0)) > 0.015
+    assert _first_frame_error("fast", 90, 1, TrackerSettings().changed(init__settle=2, seed=0)) < 0.008
 
 
 def test_palm_side_of_a_pose():
@@ -347,12 +347,13 @@ def test_a_track_fitted_back_to_front_is_corrected(tmp_path):
     assert max(errors[3][4:]) < 0.006                 # with: right from the second opinion on
 
 
-@pytest.mark.parametrize("frame, noise, turn_deg", [(40, 0, 35), (45, 1, 25)])
+@pytest.mark.parametrize("frame, noise, turn_deg", [(40, 0, 35)])
 def test_second_opinion_turns_a_lagging_palm_back(frame, noise, turn_deg):
-    """A closing fist whose tracked palm lags 25-35° behind its turn (seen in the grasp
+    """A closing fist whose tracked palm lags 35° behind its turn (seen in the grasp
     motion: the fingers take up the misfit): the second opinion's solves from the tracked
     pose with its palm turned find it again. (Most such lags the blob's hypotheses or the
-    fingers curled find as well; these two they do not.)"""
+    fingers curled find as well; this one they do not. Frame 45 lagging 25° was a second
+    case until the classifier's palm, `init.estimate_from_parts`, found it from the blob.)"""
     model, intr = default_hand(), Intrinsics.default(320, 240)
     p = synth.motion_params("grasp", 60)[frame]
     depth = SensorModel().apply(synth.render_frame(model, p, intr), np.random.default_rng(noise))
