@@ -76,18 +76,24 @@ def test_a_surface_continued_beyond_the_region_is_found_where_it_goes_on():
     assert not continued(depth, region, mask).any()
 
 
+def _body_take(tmp_path, seed, frames):
+    """(take, gt, tracker, frame 0's depth with its planes out, its hand pixels) of a tuning-split
+    body take (the varied hand 1, tapping) rendered with `seed`."""
+    spec = TakeSpec("tuning", "body", "varied:1:right", "tap", seed, frames=frames)
+    path = write_eval_take(tmp_path / "take", spec, ASSETS)
+    take, gt = Take.open(path), np.load(path / "gt.npz")
+    tracker = Tracker(default_hand("right"), take.intrinsics)
+    depth = tracker._without_planes(take.read(0))
+    return take, gt, tracker, depth, gt["hand_mask"][0] & (depth > 0)
+
+
 @pytest.mark.slow
 def test_an_arm_nearest_the_camera_is_followed_to_its_hand(tmp_path):
     """The tuning split's body take (issue 17): forearm and upper arm nearest the camera,
     the hand at the forearm's far end before the torso. The region of the nearest points
     is the two arms; the hand is one of the places `hand_regions` looks at next (past the
     region's join), and the tracker's first frame finds it there."""
-    spec = TakeSpec("tuning", "body", "varied:1:right", "tap", 1, frames=5)
-    path = write_eval_take(tmp_path / "take", spec, ASSETS)
-    take, gt = Take.open(path), np.load(path / "gt.npz")
-    tracker = Tracker(default_hand("right"), take.intrinsics)
-    depth = tracker._without_planes(take.read(0))
-    hand = gt["hand_mask"][0] & (depth > 0)
+    take, gt, tracker, depth, hand = _body_take(tmp_path, seed=1, frames=5)
     length = tracker.hand_length
     first, _ = init.hand_region(depth, take.intrinsics, length)
     assert (first & hand).sum() < 0.8 * hand.sum()          # the nearest points: arms, a palm's end
@@ -112,12 +118,7 @@ def test_a_limb_beside_the_hand_is_told_from_it_by_the_part_classifier(tmp_path)
     the elbow, one region with hand and forearm, and thicker than the palm. The blob's
     geometry puts the palm on the upper arm; the classifier's palm
     (`init.estimate_from_parts`) is on the hand, and the tracker's first frame with it."""
-    spec = TakeSpec("tuning", "body", "varied:1:right", "tap", 61, frames=1)
-    path = write_eval_take(tmp_path / "take", spec, ASSETS)
-    take, gt = Take.open(path), np.load(path / "gt.npz")
-    tracker = Tracker(default_hand("right"), take.intrinsics)
-    depth = tracker._without_planes(take.read(0))
-    hand = gt["hand_mask"][0] & (depth > 0)
+    take, gt, tracker, depth, hand = _body_take(tmp_path, seed=61, frames=1)
     first = next(iter(init.estimates(depth, take.intrinsics, tracker.hand_length, 4)))
     assert (first.mask & hand).sum() < 0.1 * hand.sum()                 # the upper arm
     parts = init.estimate_from_parts(depth, take.intrinsics, tracker.hand_length,
