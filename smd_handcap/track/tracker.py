@@ -202,9 +202,10 @@ class Tracker:
         (the frame then lost). Kept only if it fits the frame better; returns the pose."""
         s_new, p_new = best_size(problem, p, self.scale)
         before = problem.fit_report(p).badness
-        problem.scale = s_new = float(np.clip(s_new, *SCALE_LIMITS))
+        at_limit = not SCALE_LIMITS[0] < s_new < SCALE_LIMITS[1]     # (a wall, not a fit: an
+        problem.scale = s_new = float(np.clip(s_new, *SCALE_LIMITS))  #  object in the hand)
         after = problem.fit_report(p_new)
-        if after.badness >= before:
+        if at_limit or after.badness >= before:
             problem.scale = self.scale
             problem.update_visibility(p)
             return p

@@ -517,3 +517,28 @@ def test_a_frame_lost_by_tracking_is_searched_for_again_at_once():
     assert not got[True].lost
     truth = kinematics.keypoints(model, far)
     assert np.linalg.norm(got[True].keypoints - truth, axis=1).mean() < 0.02       # found there
+
+
+@pytest.mark.slow
+def test_a_start_size_fitted_to_its_limit_is_not_taken(tmp_path):
+    """A hand holding a cylinder across its palm (tuning split, object scene, seed 4), started
+    from its true keypoints: the size fitted with the pose on the first frame ran to the
+    lower limit (0.8: the cylinder's pixels are fitted too, by a smaller hand), and the take
+    tracked mirrored at 76 mm. A size at a limit is a wall, not a fit: the keypoints' size
+    stays."""
+    import json
+    from pathlib import Path
+
+    from smd_handcap.eval.splits import TakeSpec
+    from smd_handcap.fit.calibration import SCALE_LIMITS
+    from smd_handcap.synth.scene_takes import write_eval_take
+    assets = Path(__file__).resolve().parents[1] / "assets" / "webxr-generic-hand"
+    path = write_eval_take(tmp_path / "take", TakeSpec("tuning", "object", "webxr:right", "grasp", 4, frames=1),
+                           assets)
+    take = Take.open(path)
+    eye = np.array(json.loads((path / "start_pose.json").read_text())["keypoints"])
+    tracker = Tracker(default_hand("right"), take.intrinsics)
+    tracker.start(init_keypoints=eye)
+    given = tracker.scale
+    tracker.track(take.read(0))
+    assert SCALE_LIMITS[0] + 0.05 < tracker.scale and tracker.scale == pytest.approx(given)
