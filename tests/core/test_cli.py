@@ -104,7 +104,7 @@ def test_score_prints_the_numbers(tracked, take, capsys):
 
 def test_track_prints_progress_and_summary(take, tmp_path, capsys):
     assert main(["track", str(take), "--out", str(tmp_path / "r.npz"), "--deterministic", "--forward",
-                 "--iterations", "5", "--seed", "3", "--digit-lengths", "0"]) == 0
+                 "--iterations", "5", "--seed", "3", "--digit-lengths", "0", "--shape-frames", "2"]) == 0
     cap = capsys.readouterr()
     assert re.search(rf"tracked {FRAMES} frames, lost \d+, median \d+ ms per frame, [\d.]+ fps",
                      cap.out), cap.out
@@ -114,6 +114,7 @@ def test_track_prints_progress_and_summary(take, tmp_path, capsys):
         assert z["iterations"].dtype.kind == "i" and (z["iterations"][z["lost"]] >= 0).all()
     assert meta["settings"]["sampling"]["stochastic"] is False and meta["settings"]["solve"]["iterations"] == 5
     assert meta["settings"]["seed"] == 3 and meta["settings"]["calibration"]["digit_frames"] == 0
+    assert meta["settings"]["calibration"]["shape_frames"] == 2      # (off by default)
 
 
 def _init_file(path, frame, kps):
