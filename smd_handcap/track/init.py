@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 
 from ..depth.camera import Intrinsics
-from ..depth.parts import PART_INDEX, PartClassifier
+from ..depth.parts import PART_INDEX, PartClassifier, part_centres
 from ..depth.region import continued, surface_distance
 from ..model import dofs, kinematics
 from ..model.hand_model import HandModel, palm_normal
@@ -186,11 +186,9 @@ def estimates(depth: np.ndarray, intr: Intrinsics, hand_length: float, most: int
 def estimate_from_region(depth, intr, hand_length, blob, cut) -> BlobEstimate | None:
     """The palm of a hand whose region (with some forearm) is `blob (H,W) bool`, `cut` where
     it was cut from more surface (the arm's way to the body)."""
-    ys, xs = np.nonzero(blob)
+    ys, xs, pts = _back_projected(depth, intr, blob)
     if len(ys) < 50:
         return None
-    z = depth[ys, xs]
-    pts = np.stack([(xs - intr.cx) * z / intr.fx, (ys - intr.cy) * z / intr.fy, z], -1)
     mean = pts.mean(0)
     _, _, vt = np.linalg.svd(pts - mean, full_matrices=False)
     axis = vt[0]
@@ -234,12 +232,28 @@ def estimate_from_region(depth, intr, hand_length, blob, cut) -> BlobEstimate | 
     local = pts[near] if near.sum() >= 10 else pts[keep]
     if len(local) < 10:                 # (a sliver past a join, no hand)
         return None
-    _, _, vt2 = np.linalg.svd(local - local.mean(0), full_matrices=False)
-    normal = vt2[2] if vt2[2, 2] < 0 else -vt2[2]
-    up = up - normal * (up @ normal)
-    up /= np.linalg.norm(up)
+    normal, up = _palm_plane(local, up)
+    if up is None:                      # (the hand's axis square to its palm: no direction)
+        return None
     return BlobEstimate(mask=mask, centre=centre, normal=normal, up=up, candidates=tuple(candidates),
                         region=blob)
+
+
+def _back_projected(depth, intr, mask):
+    """(rows, cols, (N,3) m camera-space points) of `mask`'s pixels at their depths."""
+    ys, xs = np.nonzero(mask)
+    z = depth[ys, xs]
+    return ys, xs, np.stack([(xs - intr.cx) * z / intr.fx, (ys - intr.cy) * z / intr.fy, z], -1)
+
+
+def _palm_plane(local, up):
+    """(unit normal towards the camera of the plane through `local (N,3)` m, `up (3,)` made
+    unit in that plane), or (normal, None) if up is square to it."""
+    _, _, vt = np.linalg.svd(local - local.mean(0), full_matrices=False)
+    normal = vt[2] if vt[2, 2] < 0 else -vt[2]
+    up = up - normal * (up @ normal)
+    size = np.linalg.norm(up)
+    return normal, (up / size if size > 1e-6 else None)
 
 
 PARTS_WRIST = 0.45   # hand lengths below the palm's centre: where estimate_from_parts cuts the arm
@@ -248,48 +262,43 @@ PARTS_REACH = 0.8    # hand lengths around it: the whole hand, open
 
 def estimate_from_parts(depth, intr, hand_length, probs, region) -> BlobEstimate | None:
     """The palm where the part classifier puts it in `region (H,W) bool`: its palm centre,
-    the axis palm -> fingers (or forearm -> palm), the normal a plane fit around the centre;
+    the direction from the forearm pixels next to it (else the axis palm -> fingers), the
+    normal a plane fit around the centre;
     the mask the region's pixels within PARTS_REACH hand lengths of the centre, above a cut
     PARTS_WRIST below it, joined to the centre. Where the blob's geometry puts the palm on
     the thickest part, a limb beside the hand (an upper arm) can be thicker; the classifier
     tells arm from hand. None when it finds no palm or no direction."""
-    from ..depth.parts import part_centres
     c = part_centres(depth, intr, probs, mask=region)
     centre = c["palm"] if c["palm"] is not None else c["hand"]
     if centre is None:
         return None
-    ys, xs = np.nonzero(region & (depth > 0))
-    z = depth[ys, xs]
-    pts = np.stack([(xs - intr.cx) * z / intr.fx, (ys - intr.cy) * z / intr.fy, z], -1)
+    ys, xs, pts = _back_projected(depth, intr, region & (depth > 0))
+    dist = np.linalg.norm(pts - centre, axis=1)
     # the direction from the arm next to the palm (curled fingers put their centre beside or
     # below the palm's; an upper arm further off has forearm pixels too)
-    arm = ((probs[ys, xs, PART_INDEX["forearm"]] >= 0.5)
-           & (np.linalg.norm(pts - centre, axis=1) < PARTS_REACH * hand_length))
+    arm = (probs[ys, xs, PART_INDEX["forearm"]] >= 0.5) & (dist < PARTS_REACH * hand_length)
     up = c["hand_axis"]
     if arm.sum() >= 20 and np.linalg.norm(centre - pts[arm].mean(0)) > 0.02:
         up = (centre - pts[arm].mean(0)) / np.linalg.norm(centre - pts[arm].mean(0))
     if up is None:
         return None
-    keep = ((np.linalg.norm(pts - centre, axis=1) < PARTS_REACH * hand_length)
-            & ((pts - centre) @ up > -PARTS_WRIST * hand_length))
+    keep = (dist < PARTS_REACH * hand_length) & ((pts - centre) @ up > -PARTS_WRIST * hand_length)
     mask = np.zeros_like(region)
     mask[ys[keep], xs[keep]] = True
     n, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
-    near = keep & (np.linalg.norm(pts - centre, axis=1) < 0.02)
+    near = keep & (dist < 0.02)
     if n < 2 or not near.any():
         return None
     hits = np.bincount(labels[ys[near], xs[near]], minlength=n)
     hits[0] = 0
     mask &= labels == int(np.argmax(hits))
-    local = pts[mask[ys, xs] & (np.linalg.norm(pts - centre, axis=1) < 0.035)]
+    local = pts[mask[ys, xs] & (dist < 0.035)]
     if len(local) < 10 or mask.sum() < 50:
         return None
-    _, _, vt = np.linalg.svd(local - local.mean(0), full_matrices=False)
-    normal = vt[2] if vt[2, 2] < 0 else -vt[2]
-    up = up - normal * (up @ normal)
-    if np.linalg.norm(up) < 1e-6:
+    normal, up = _palm_plane(local, up)
+    if up is None:
         return None
-    return BlobEstimate(mask=mask, centre=centre, normal=normal, up=up / np.linalg.norm(up), region=region)
+    return BlobEstimate(mask=mask, centre=centre, normal=normal, up=up, region=region)
 
 
 def part_probs(depth: np.ndarray, intr: Intrinsics) -> np.ndarray:

@@ -716,16 +716,13 @@ class Tracker:
         s = self.settings.init
         best, total = None, 0
         for k, est in enumerate(self._places(depth)):
-            # (the classifier only when a second place is looked at: the first alone needs no share)
-            share = init.hand_share(self._part_probs(depth), est.mask) if k > 0 else None
-            if share is not None and share < s.hand_share:
+            share = init.hand_share(self._part_probs(depth), est.mask) if s.regions > 1 else 1.0
+            if k > 0 and share < s.hand_share:
                 continue
             got = self._initialise_on(depth, est)
             if got is None:
                 continue
             total += got[2]
-            if share is None:
-                share = init.hand_share(self._part_probs(depth), est.mask) if s.regions > 1 else 1.0
             # a clear fit on the likeliest place is the hand, if the classifier says so too
             # (a sleeve's or a box's end fits a hand clearly enough)
             if k == 0 and not self._is_doubtful(got[0]) and share >= s.hand_share:
