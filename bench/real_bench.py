@@ -26,13 +26,14 @@ whose worst keypoint is under 20 mm, lost = frames called lost, ms med / p95 per
 passes), res = mean residual mm, expl = % of the hand's pixels within 15 mm of the tracked
 model, mir = % of frames whose thumb tip is nearer the true little fingertip than the true
 thumb tip, scale = the calibrated size, worst = the keypoint most often the worst one.
-Overlays (tracked skeleton in colour, truth white) go to build/eval_overlays/.
+Overlays (tracked skeleton in colour, truth white) go to build/eval_overlays/, emptied first.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import os
+import shutil
 import time
 from pathlib import Path
 
@@ -251,6 +252,7 @@ def main(argv=None):
     ap.add_argument("--speed-frames", type=int, default=60, help="frames per take of the speed table (0: none)")
     args = ap.parse_args(argv)
     t0 = time.time()
+    shutil.rmtree(OVERLAYS, ignore_errors=True)      # this run's overlays only (not an earlier --quick's)
     frames = 5 if args.quick else args.frames
     scenes = QUICK_SCENES if args.quick else SCENES
     check_disjoint(split_specs("tuning"), split_specs("report"))
