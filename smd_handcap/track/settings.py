@@ -93,9 +93,9 @@ class LostSettings:
     residual_mm: float = 8.0          # rms residual of visible model points above this: lost,
     residual_ratio: float = 2.0       #   and above this many times the take's fit level
     floor_frames: int = 15            # the take's fit level: the median rms of its last frames that
-    floor_min_frames: int = 5         #   once this many have (a few frames' level is not the take's),
     floor_max: float = 0.007          #   fit (coverage, explained), m at most (a hand that is not the
-                                      #   model's fits a few mm worse everywhere: its gates follow)
+                                      #   model's fits a few mm worse everywhere: its gates follow),
+    floor_min_frames: int = 5         #   once this many fitted (a few frames' level is not the take's)
     coverage: float = 0.55            # share of visible model points on hand pixels below this: lost
     explained: float = 0.6            # share of hand pixels within 1 cm of the model below this: lost
     search_again: bool = True         # a tracked frame that comes out lost is searched for afresh at once
