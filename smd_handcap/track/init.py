@@ -218,7 +218,7 @@ def estimate_from_region(depth, intr, hand_length, blob, cut) -> BlobEstimate | 
     dist = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5)
     cv, cu = np.unravel_index(np.argmax(dist), dist.shape)
     z = depth[cv, cu]
-    centre = np.array([(cu - intr.cx) * z / intr.fx, (cv - intr.cy) * z / intr.fy, z])
+    centre = intr.backproject(cu, cv, z)
     # fingers held together can out-width the palm: also guess the palm centre at fixed
     # shares of a hand length below the far end, on the blob's middle line
     candidates = []
@@ -242,8 +242,7 @@ def estimate_from_region(depth, intr, hand_length, blob, cut) -> BlobEstimate | 
 def _back_projected(depth, intr, mask):
     """(rows, cols, (N,3) m camera-space points) of `mask`'s pixels at their depths."""
     ys, xs = np.nonzero(mask)
-    z = depth[ys, xs]
-    return ys, xs, np.stack([(xs - intr.cx) * z / intr.fx, (ys - intr.cy) * z / intr.fy, z], -1)
+    return ys, xs, intr.backproject(xs, ys, depth[ys, xs])
 
 
 def _palm_plane(local, up):
@@ -263,11 +262,11 @@ PARTS_REACH = 0.8    # hand lengths around it: the whole hand, open
 def estimate_from_parts(depth, intr, hand_length, probs, region) -> BlobEstimate | None:
     """The palm where the part classifier puts it in `region (H,W) bool`: its palm centre,
     the direction from the forearm pixels next to it (else the axis palm -> fingers), the
-    normal a plane fit around the centre;
-    the mask the region's pixels within PARTS_REACH hand lengths of the centre, above a cut
-    PARTS_WRIST below it, joined to the centre. Where the blob's geometry puts the palm on
-    the thickest part, a limb beside the hand (an upper arm) can be thicker; the classifier
-    tells arm from hand. None when it finds no palm or no direction."""
+    normal a plane fit around the centre; the mask the region's pixels within PARTS_REACH
+    hand lengths of the centre, above a cut PARTS_WRIST below it, joined to the centre.
+    Where the blob's geometry puts the palm on the thickest part, a limb beside the hand (an
+    upper arm) can be thicker; the classifier tells arm from hand. None when it finds no
+    palm or no direction."""
     c = part_centres(depth, intr, probs, mask=region)
     centre = c["palm"] if c["palm"] is not None else c["hand"]
     if centre is None:
@@ -278,8 +277,10 @@ def estimate_from_parts(depth, intr, hand_length, probs, region) -> BlobEstimate
     # below the palm's; an upper arm further off has forearm pixels too)
     arm = (probs[ys, xs, PART_INDEX["forearm"]] >= 0.5) & (dist < PARTS_REACH * hand_length)
     up = c["hand_axis"]
-    if arm.sum() >= 20 and np.linalg.norm(centre - pts[arm].mean(0)) > 0.02:
-        up = (centre - pts[arm].mean(0)) / np.linalg.norm(centre - pts[arm].mean(0))
+    if arm.sum() >= 20:
+        from_arm = centre - pts[arm].mean(0)
+        if np.linalg.norm(from_arm) > 0.02:
+            up = from_arm / np.linalg.norm(from_arm)
     if up is None:
         return None
     keep = (dist < PARTS_REACH * hand_length) & ((pts - centre) @ up > -PARTS_WRIST * hand_length)
