@@ -272,7 +272,8 @@ class Tracker:
     def _opinion_taken(self, taken, q, winner, p, problem, iters, optimiser):
         """(params, iterations, problem) after a second opinion: its pose q on `winner` if
         `taken`, else the tracked p with the optimiser's step sizes as before it was asked;
-        then the wait before the next (`doubt.frames`, or `doubt.cooldown` after a lost one)."""
+        then the wait before the next (`doubt.frames`, or after a lost one `doubt.cooldown`,
+        doubled for each lost before it in a row, `doubt.backoff` times at most)."""
         d = self.settings.doubt
         if taken:
             self._doubt_needed = d.frames
@@ -727,7 +728,7 @@ class Tracker:
             # (a sleeve's or a box's end fits a hand clearly enough)
             if k == 0 and not self._is_doubtful(got[0]) and share >= s.hand_share:
                 return got[1], total, got[3]
-            score = got[0].badness / max(share, 0.05)
+            score = _place_badness(got[0], share)
             if best is None or score < best[0]:
                 best = (score, got)
         if best is None:
@@ -750,7 +751,7 @@ class Tracker:
         """Lower is likelier the hand: the fit's badness at p over the share of its
         segmentation's pixels the part classifier calls hand (`init.hand_share`)."""
         share = init.hand_share(self._part_probs(depth), self._mask_of(problem.obs))
-        return problem.fit_report(p).badness / max(share, 0.05)
+        return _place_badness(problem.fit_report(p), share)
 
     def _part_probs(self, depth) -> np.ndarray:
         """`init.part_probs` of this frame, made once per frame."""
@@ -831,6 +832,12 @@ class Tracker:
         if own is not None and problem.fit_report(q).badness < fit.badness:
             return own.fit_report(q), q, total, own
         return fit, p, total, problem
+
+
+def _place_badness(fit, share: float) -> float:
+    """A place's fit (FitReport) judged with the share of it the classifier calls hand: its
+    badness over that share (lower is likelier the hand; a share near 0 counts as 0.05)."""
+    return fit.badness / max(share, 0.05)
 
 
 def recentred(model: HandModel, p: np.ndarray, old_scale: float, new_scale: float) -> np.ndarray:
