@@ -360,8 +360,11 @@ class Tracker:
             return "digit lengths as given (calibration off)"
         counts = {d: len(v) for d, v in self._digit_votes.items()}
         if not any(counts.values()):
-            why = ("no frame with the palm towards the camera and straight, visible digits fitted well enough"
-                   if self._scale_estimates else "they follow the hand size")
+            looked = len(self._digit_estimates)
+            why = self._size_pending() or (
+                f"of the {looked} frames that fitted clearly after the size was fixed, none showed the palm "
+                f"towards the camera with straight, visible digits" if looked else
+                "no frame fitted clearly enough after the size was fixed")
             return f"digit lengths not calibrated: {why}"
         lengths = ", ".join(f"{d} {self.digit_scale[d]:.3f} ({counts[d]} votes)" for d in dofs.DIGITS)
         return f"digit lengths {lengths}"
@@ -372,8 +375,9 @@ class Tracker:
         c = self.settings.calibration
         if c.shape_frames == 0:
             return "palm and thickness as given (calibration off)"
-        if not self._scale_estimates:
-            return "palm and thickness not calibrated: they follow the hand size"
+        pending = self._size_pending()
+        if pending:
+            return f"palm and thickness not calibrated: {pending}"
         if not self._shape_estimates:
             return "palm and thickness not calibrated: no frame tracked after the size was fixed"
         parts = []
@@ -390,6 +394,18 @@ class Tracker:
             parts.append(f"{label}: {len(votes)} of {c.shape_min_votes} votes, {common} "
                          f"({reasons.count(common) if reasons else 0} of {len(self._shape_estimates)} frames)")
         return ", ".join(parts)
+
+    def _size_pending(self) -> str | None:
+        """Why the digits and the shape were not voted on because of the size (they are
+        voted on once it is fixed: at poses fitted with a wrong size their votes came out
+        wrong), or None once it is fixed."""
+        c = self.settings.calibration
+        if not self._scale_estimates:
+            return "they follow the hand size"
+        if self._sizing:
+            return (f"they are voted on once the hand size is fixed, and it was still being voted on "
+                    f"({len(self._scale_estimates)} of {c.size_frames} votes, or {2 * c.settled_votes} settled)")
+        return None
 
     def calibrated_model(self) -> HandModel:
         """The hand as calibrated so far: the given model resized by the voted hand size,

@@ -151,6 +151,8 @@ def test_a_hand_seen_from_the_back_does_not_vote(model, tmp_path):
     assert not init.palm_faces_camera(model, r.params)
     assert len(tracker._digit_estimates) == 3 and tracker._digit_estimates == [{}, {}, {}]
     assert tracker.model is model
+    assert ("digit lengths not calibrated: of the 3 frames that fitted clearly after the size was fixed, "
+            "none showed the palm towards the camera") in tracker.calibration_report()
 
 
 def test_tracker_looks_at_every_kth_frame(model, tmp_path):
@@ -166,4 +168,11 @@ def test_tracker_looks_at_every_kth_frame(model, tmp_path):
         for frame in take.frames():
             tracker.track(frame.depth)
         looks[k] = len(tracker._size_looks)
+        if k == 1:
+            # the size not settled after 6 frames: the digits were not looked at, and the
+            # report says so (not that no frame showed straight digits)
+            votes = len(tracker._scale_estimates)
+            assert 0 < votes < 8 and not tracker._digit_estimates
+            assert (f"digit lengths not calibrated: they are voted on once the hand size is fixed, and it was "
+                    f"still being voted on ({votes} of 20 votes, or 8 settled)") in tracker.calibration_report()
     assert looks == {1: 6, 2: 3, 3: 2}
