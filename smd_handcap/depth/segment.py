@@ -57,9 +57,10 @@ def wrist_cut(depth: np.ndarray, mask: np.ndarray, intr: Intrinsics, wrist: np.n
 
 def segment_predicted(depth: np.ndarray, intr: Intrinsics, model_points: np.ndarray,
                       wrist: np.ndarray, forward: np.ndarray, band: float = 0.07,
-                      wrist_margin: float = 0.015) -> np.ndarray:
+                      wrist_margin: float = 0.015, reach: float | None = None) -> np.ndarray:
     """Hand mask (H,W) bool around a predicted hand: `model_points (N,3)` m camera space
-    (posed model surface), `wrist (3,)`, `forward (3,)` wrist -> middle MCP."""
+    (posed model surface), `wrist (3,)`, `forward (3,)` wrist -> middle MCP; `reach` (m):
+    no pixel farther than this across the image from every model point (None: any)."""
     z = model_points[:, 2]
     seeds = intr.project(model_points)
     # work inside the predicted hand's box, grown by half its size (inter-frame motion)
@@ -77,5 +78,21 @@ def segment_predicted(depth: np.ndarray, intr: Intrinsics, model_points: np.ndar
     # cut before the components: a limb beside the hand that joins it only through the
     # forearm (the upper arm of a body behind) is then not part of the hand's component
     mask = wrist_cut(crop, mask, crop_intr, wrist, forward, wrist_margin)
+    if reach is not None:
+        # a box or a second hand touching a fingertip joins its component: what lies past the
+        # hand's own reach is not hand, however it is joined
+        mask &= within_reach(crop, crop_intr, seeds - [x0, y0], reach)
     out[y0:y1, x0:x1] = components_touching(mask, seeds - [x0, y0])
     return out
+
+
+def within_reach(depth: np.ndarray, intr: Intrinsics, seeds_uv: np.ndarray, reach: float) -> np.ndarray:
+    """(H,W) bool: pixels whose distance across the image to the nearest seed (N,2 u,v),
+    in metres at the pixel's own depth (m), is under `reach` m."""
+    h, w = depth.shape
+    free = np.ones((h, w), np.uint8)
+    u = np.clip(np.rint(seeds_uv[:, 0]).astype(int), 0, w - 1)
+    v = np.clip(np.rint(seeds_uv[:, 1]).astype(int), 0, h - 1)
+    free[v, u] = 0
+    px = cv2.distanceTransform(free, cv2.DIST_L2, 3)            # px to the nearest seed
+    return px * depth < reach * intr.fx

@@ -460,9 +460,13 @@ class Tracker:
         """The size is known, fewer digit votes than `calibration.digit_frames`."""
         return len(self._digit_estimates) < self.settings.calibration.digit_frames and bool(self._scale_estimates)
 
-    def _segment(self, depth, p):
+    def _segment(self, depth, p, reach=None):
         """(observation of the hand around pose p, the skinning matrices at p (B,3,4), the
-        posed pool at p (`posed_pool`): the first visibility pass is at this pose too)."""
+        posed pool at p (`posed_pool`): the first visibility pass is at this pose too).
+        `reach` (m): no pixel farther across the image from the posed model: for a pose
+        fitted or predicted on this frame (tracking, the search's settling), where a box
+        touching a fingertip is not hand; not for a pose from an earlier frame (a recovery
+        from the last good pose), which would cut a hand that moved to what it reaches."""
         a = kinematics.skinning_matrices(self.model, p)              # once per pose
         posed = posed_pool(self.model, p, self.pool, self.scale, a)
         pts = posed[0]
@@ -471,7 +475,8 @@ class Tracker:
         forward = kp[dofs.KEYPOINT_NAMES.index("middle_mcp")] - wrist
         forward /= np.linalg.norm(forward)
         mask = segment.segment_predicted(depth, self.intr, pts, wrist, forward,
-                                         wrist_margin=self.settings.segment.wrist_margin)
+                                         wrist_margin=self.settings.segment.wrist_margin,
+                                         reach=reach)
         return make_observation(depth, mask, self.intr), a, posed
 
     def _problem(self, obs):
@@ -650,7 +655,7 @@ class Tracker:
         """Solve a tracking frame; if the fit ends clearly worse than the prediction (a bad
         sample set sent the adapted step sizes off), solve again from the prediction with
         fresh step sizes and keep the better fit."""
-        p, iters, problem = self._solve(depth, p0, finish=True)
+        p, iters, problem = self._solve(depth, p0, finish=True, within_reach=True)
         if problem is None:
             return p, iters, problem
         fit = problem.fit_report(p)
@@ -667,14 +672,16 @@ class Tracker:
         problem.last_fit = fit
         return p, iters, problem
 
-    def _solve(self, depth, p0, iterations=None, obs=None, active=None, near=False, finish=False):
+    def _solve(self, depth, p0, iterations=None, obs=None, active=None, near=False, finish=False,
+               within_reach=False):
         """(params, iterations, problem) of an SMD solve from p0 on this frame (`obs`: its
         observation if made already; `active`: the parameters solved, None all; `near`: step
         sizes fresh from the curvature at p0); `finish`: a tracking solve, whose pose the
-        deterministic steps of polish.py finish (`solve.polish_steps`) before it votes on the size."""
+        deterministic steps of polish.py finish (`solve.polish_steps`) before it votes on the
+        size; `within_reach`: segmented within `segment.reach` of p0 (`_segment`)."""
         skinning = posed = None
         if obs is None:
-            obs, skinning, posed = self._segment(depth, p0)
+            obs, skinning, posed = self._segment(depth, p0, self.settings.segment.reach if within_reach else None)
         if obs is None:
             return p0, 0, None
         problem = self._problem(obs)
@@ -839,7 +846,7 @@ class Tracker:
         q, own = p, None
         for _ in range(self.settings.init.settle):
             self.opt.reset()
-            q, iters, settled = self._solve(depth, q, self.settings.init.iterations, near=True)
+            q, iters, settled = self._solve(depth, q, self.settings.init.iterations, near=True, within_reach=True)
             total += iters
             if settled is None:
                 break

@@ -207,6 +207,32 @@ def test_segmentation_cuts_the_forearm_at_the_wrist():
     assert not np.any(mask & (depth > 0.8))             # the wall is not the hand
 
 
+def test_segmentation_leaves_a_box_touching_a_fingertip_out_past_the_hands_reach():
+    """A box at the middle fingertip's depth, touching it and reaching 12 cm aside (clutter
+    on a shelf, as in the tuning clutter takes): without `reach` it joins the hand's component; with
+    4 cm, none of it past 4 cm from the hand is left, and every hand pixel is kept."""
+    model = default_hand()
+    intr = Intrinsics.default(320, 240)
+    p = synth.motion_params("grasp", 1)[0]
+    p[6:] = 0.0                                          # the hand open
+    hand = synth.render_frame(model, p, intr, forearm=False, wall_z=None)
+    pts = posed_pool(model, p, make_pool(model, 40))[0]
+    kp = kinematics.keypoints(model, p)
+    tip = kp[dofs.KEYPOINT_NAMES.index("middle_tip")]
+    u, v = np.rint(intr.project(tip[None]))[0].astype(int)
+    box = np.zeros_like(hand)                            # from the tip 12 cm across the image
+    box[v:v + 8, u:u + int(0.12 * intr.fx / tip[2])] = tip[2]
+    depth = np.where(hand > 0, hand, box)
+    fwd = (kp[9] - kp[0]) / np.linalg.norm(kp[9] - kp[0])
+    joined = segment.segment_predicted(depth, intr, pts, kp[0], fwd)
+    cut = segment.segment_predicted(depth, intr, pts, kp[0], fwd, reach=0.04)
+    on_box = (box > 0) & (hand == 0)
+    assert joined[on_box].mean() > 0.9
+    far = on_box & ~segment.within_reach(depth, intr, intr.project(pts), 0.04)
+    assert far.sum() > 0.3 * on_box.sum() and not np.any(cut & far)      # (the rest lies by other tips)
+    assert np.array_equal(cut & (hand > 0), joined & (hand > 0))
+
+
 def test_blob_initialisation_finds_the_palm(grasp_take):
     take, gt = grasp_take
     model = default_hand()
