@@ -142,6 +142,10 @@ class Tracker:
             p, iters, problem = self._track_step(depth, self._predict())
             if problem is not None and self.settings.doubt.frames > 0:
                 p, iters, problem = self._second_opinion(depth, p, iters, problem)
+        if problem is None and self.params is not None and self.settings.lost.search_again:
+            # nothing where the hand was predicted (it moved further than the hand's reach)
+            p, _, _, problem, more = self._search_again(depth, p, None, "hand not found", None)
+            iters += more
         if problem is None:
             return self._lost(t0, "hand not found")
         fit = getattr(problem, "last_fit", None) or problem.fit_report(p)

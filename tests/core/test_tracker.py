@@ -523,14 +523,13 @@ def test_components_touching_keeps_the_seeded_components_of_their_size():
     assert not none.any()
 
 
-def test_a_frame_lost_by_tracking_is_searched_for_again_at_once():
-    """A hand that moved further than the prediction follows (real takes kept every 20th
-    frame): the tracked solve comes out lost, and the same frame's fresh search finds it
-    (`lost.search_again`); without it the frame is lost and only the next one starts again."""
+def _moved_hand(offset):
+    """The grasp's frame 0, then its frame 20 moved by `offset` (3,) m, tracked with and
+    without `lost.search_again`: ({again: the second frame's FrameResult}, its true keypoints)."""
     model, intr = default_hand(), Intrinsics.default(320, 240)
     p = synth.motion_params("grasp", 60)
     far = p[20].copy()
-    far[:3] += [0.07, -0.05, 0.0]                      # 9 cm aside, the fingers 20 frames on
+    far[:3] += offset
     frames = [SensorModel().apply(synth.render_frame(model, q, intr), np.random.default_rng(k))
               for k, q in enumerate((p[0], far))]
     got = {}
@@ -539,10 +538,27 @@ def test_a_frame_lost_by_tracking_is_searched_for_again_at_once():
                                                                  lost__search_again=again))
         tracker.track(frames[0])
         got[again] = tracker.track(frames[1])
+    return got, kinematics.keypoints(model, far)
+
+
+def test_a_frame_lost_by_tracking_is_searched_for_again_at_once():
+    """A hand that moved further than the prediction follows (real takes kept every 20th
+    frame): the tracked solve comes out lost, and the same frame's fresh search finds it
+    (`lost.search_again`); without it the frame is lost and only the next one starts again."""
+    got, truth = _moved_hand([0.07, -0.05, 0.0])       # 9 cm aside, the fingers 20 frames on
     assert got[False].lost
     assert not got[True].lost
-    truth = kinematics.keypoints(model, far)
     assert np.linalg.norm(got[True].keypoints - truth, axis=1).mean() < 0.02       # found there
+
+
+def test_a_hand_gone_from_where_it_was_predicted_is_searched_for_at_once():
+    """The hand 15 cm aside on the next frame: nothing of it within the hand's reach of the
+    prediction (`segment.reach`), so no tracking solve at all; without `lost.search_again`
+    the frame is lost ("hand not found"), with it found there."""
+    got, truth = _moved_hand([0.15, 0.0, 0.0])
+    assert got[False].lost and got[False].error == "hand not found"
+    assert not got[True].lost
+    assert np.linalg.norm(got[True].keypoints - truth, axis=1).mean() < 0.02
 
 
 @pytest.mark.slow
