@@ -47,8 +47,9 @@ class MotionSettings:
 class SegmentSettings:
     wrist_margin: float = 0.0075      # m of hand pixels kept behind the predicted wrist plane
     max_width: int = 320              # frames wider than this are tracked on every k-th pixel
-    reach: float | None = 0.04        # m across the image from the predicted hand: farther is not hand
-                                      #   while tracking (a box touching a fingertip; None: off)
+    reach: float | None = None        # m across the image from the predicted hand: farther is not hand
+                                      #   while tracking (a box touching a fingertip); off: it moved
+                                      #   real frames onto a head and a forearm (docs/tuning.md)
     plane_share: float = 0.2          # a plane over this share of the image (a desk, a wall) is
     plane_tol: float = 0.01           #   taken out of the depth within this many m (0 share: off)
 

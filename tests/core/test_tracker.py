@@ -523,9 +523,10 @@ def test_components_touching_keeps_the_seeded_components_of_their_size():
     assert not none.any()
 
 
-def _moved_hand(offset):
+def _moved_hand(offset, **changes):
     """The grasp's frame 0, then its frame 20 moved by `offset` (3,) m, tracked with and
-    without `lost.search_again`: ({again: the second frame's FrameResult}, its true keypoints)."""
+    without `lost.search_again` (and `changes` to the settings): ({again: the second frame's
+    FrameResult}, its true keypoints)."""
     model, intr = default_hand(), Intrinsics.default(320, 240)
     p = synth.motion_params("grasp", 60)
     far = p[20].copy()
@@ -535,7 +536,7 @@ def _moved_hand(offset):
     got = {}
     for again in (False, True):
         tracker = Tracker(model, intr, TrackerSettings().changed(calibration__size_frames=0,
-                                                                 lost__search_again=again))
+                                                                 lost__search_again=again, **changes))
         tracker.track(frames[0])
         got[again] = tracker.track(frames[1])
     return got, kinematics.keypoints(model, far)
@@ -553,9 +554,9 @@ def test_a_frame_lost_by_tracking_is_searched_for_again_at_once():
 
 def test_a_hand_gone_from_where_it_was_predicted_is_searched_for_at_once():
     """The hand 15 cm aside on the next frame: nothing of it within the hand's reach of the
-    prediction (`segment.reach`), so no tracking solve at all; without `lost.search_again`
-    the frame is lost ("hand not found"), with it found there."""
-    got, truth = _moved_hand([0.15, 0.0, 0.0])
+    prediction (`segment.reach` 4 cm), so no tracking solve at all; without
+    `lost.search_again` the frame is lost ("hand not found"), with it found there."""
+    got, truth = _moved_hand([0.15, 0.0, 0.0], segment__reach=0.04)
     assert got[False].lost and got[False].error == "hand not found"
     assert not got[True].lost
     assert np.linalg.norm(got[True].keypoints - truth, axis=1).mean() < 0.02
