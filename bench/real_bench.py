@@ -160,8 +160,9 @@ def real_table(starts=(False, True), frames: int | None = None):
     takes = sorted(p for p in REAL.iterdir() if (p / "start_pose_by_eye.json").exists())
     print(f"\nReal takes ({REAL.relative_to(REPO)}: RealSense SR305, 640x480, no ground truth; "
           "frame 0 against the pose placed by eye)")
-    print(f"{'take':18s} {'start':5s} {'frames':>6s} {'lost':>4s} {'ms med':>6s} {'p95':>6s} {'res':>5s} "
-          f"{'expl0':>5s} {'thumb0':>6s} {'tips0':>6s} {'mirrored':>8s} {'scale':>5s}")
+    print(f"{'take':18s} {'start':5s} {'frames':>6s} {'lost':>4s} {'off':>3s} {'ms med':>6s} {'p95':>6s} "
+          f"{'res':>5s} {'expl0':>5s} {'thumb0':>6s} {'tips0':>6s} {'mirrored':>8s} {'scale':>5s}")
+    print("  (off: frames whose palm lies outside the box drawn around the hand, hand_boxes_by_eye.json)")
     for path in takes:
         eye = np.array(json.loads((path / "start_pose_by_eye.json").read_text())["keypoints"])
         for start in starts:
@@ -182,7 +183,9 @@ def real_table(starts=(False, True), frames: int | None = None):
                 cv2.imwrite(str(out), img)
             m = other_world.summarise(results)
             e = other_world.by_eye(results[0].keypoints, eye)
-            print(f"{path.name:18s} {'yes' if start else 'no':5s} {m['frames']:6d} {m['lost']:4d} "
+            boxes = json.loads((path / "hand_boxes_by_eye.json").read_text())["boxes"]
+            off = sum(other_world.off_the_hand(r.keypoints, b, take.intrinsics) for r, b in zip(results, boxes))
+            print(f"{path.name:18s} {'yes' if start else 'no':5s} {m['frames']:6d} {m['lost']:4d} {off:3d} "
                   f"{m['ms_median']:6.0f} {m['ms_p95']:6.0f} {m['residual_mm']:5.1f} {expl0 * 100:5.1f} "
                   f"{e['thumb_mm']:6.0f} {e['tips_mm']:6.0f} {'MIRRORED' if e['mirrored'] else 'no':>8s} "
                   f"{m['scale']:5.2f}", flush=True)

@@ -6,6 +6,8 @@
   `radius` of the segments of a skeleton (21 keypoints, e.g. placed by eye), palm included;
 - `by_eye`: a tracked frame's thumb tip and fingertips against keypoints placed by eye, and
   whether its thumb sits on the little finger's side (mirrored);
+- `off_the_hand`: whether a tracked frame's palm lies outside a box drawn around the hand
+  (real frames: a hand fitted to the head, the body or a forearm's end);
 - `summarise`: a take's row: mean keypoint error, frames with the worst keypoint < 20 mm,
   the keypoint most often the worst, frames lost, ms/frame median and p95, mean residual,
   mean explained share.
@@ -68,6 +70,18 @@ def by_eye(keypoints: np.ndarray, eye: np.ndarray) -> dict:
     mirrored = bool(np.linalg.norm(keypoints[THUMB_TIP] - eye[LITTLE_TIP])
                     < np.linalg.norm(keypoints[THUMB_TIP] - eye[THUMB_TIP]))
     return {"thumb_mm": thumb, "tips_mm": tips, "mirrored": mirrored}
+
+
+PALM = (0, 5, 9, 13, 17)     # wrist and the four MCPs: the palm's keypoints
+
+
+def off_the_hand(keypoints: np.ndarray, box, intr: Intrinsics) -> bool:
+    """Whether the palm's centre (the mean of `PALM` of keypoints (21,3) m) projects outside
+    `box` (u0, v0, u1, v1) px of the full frame; a lost frame (NaN) is not off the hand."""
+    if not np.all(np.isfinite(keypoints)):
+        return False
+    u, v = intr.project(keypoints[list(PALM)].mean(0)[None])[0]
+    return not (box[0] <= u <= box[2] and box[1] <= v <= box[3])
 
 
 def summarise(results, gt_keypoints: np.ndarray | None = None, explained=None) -> dict:

@@ -36,6 +36,41 @@ def test_the_first_real_frame_is_the_hand_and_not_mirrored(first_frame):
     assert thumb < 0.045, f"{name}: thumb tip {thumb * 1000:.0f} mm from the by-eye pose"
 
 
+@pytest.mark.parametrize("name", ["sr305_s0_230536", "sr305_s0_231615"])
+def test_every_real_frame_is_tracked_on_the_hand(name, tmp_path):
+    """Solved as a user would (`python -m smd_handcap track`: both ways, one BLAS thread, so
+    the same on every machine's core count): no frame lost, and on every frame the palm lies
+    in the box drawn around the hand (hand_boxes_by_eye.json), not on the head, the body or
+    the forearm's far end (frames 2 s apart: each is nearly a search of its own)."""
+    import subprocess
+    import sys
+
+    from smd_handcap.eval.other_world import off_the_hand
+    take = Take.open(REAL / name)
+    boxes = json.loads((take.root / "hand_boxes_by_eye.json").read_text())["boxes"]
+    out = tmp_path / "result.npz"
+    run = subprocess.run([sys.executable, "-m", "smd_handcap", "track", str(take.root), "--out", str(out),
+                          "--quiet"], cwd=REAL.parents[3], capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+    result = np.load(out)
+    assert len(boxes) == len(result["keypoints"]) == len(take)
+    assert not np.flatnonzero(result["lost"]).tolist()
+    off = [i for i, (k, b) in enumerate(zip(result["keypoints"], boxes)) if off_the_hand(k, b, take.intrinsics)]
+    assert not off, f"{name}: frames {off} tracked off the hand"
+
+
+def test_off_the_hand_tells_a_head_from_the_hand():
+    """The palm's centre inside the box is on the hand; the same hand moved 20 cm up (where
+    the head is on take 230536, frame 3) is off it; a lost frame is not."""
+    from smd_handcap.eval.other_world import off_the_hand
+    take = Take.open(REAL / "sr305_s0_230536")
+    eye = np.array(json.loads((take.root / "start_pose_by_eye.json").read_text())["keypoints"])
+    box = json.loads((take.root / "hand_boxes_by_eye.json").read_text())["boxes"][0]
+    assert not off_the_hand(eye, box, take.intrinsics)
+    assert off_the_hand(eye + [0.0, -0.2, 0.0], box, take.intrinsics)
+    assert not off_the_hand(np.full((21, 3), np.nan), box, take.intrinsics)
+
+
 def test_the_take_s_fit_level_sets_its_gates():
     """Gates are the absolute thresholds until enough frames fit, then follow the take's own level
     (the median rms of its fitting frames, capped): a real hand that fits a few mm worse than
