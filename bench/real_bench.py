@@ -165,6 +165,7 @@ def real_table(starts=(False, True), frames: int | None = None):
     print("  (off: frames whose palm lies outside the box drawn around the hand, hand_boxes_by_eye.json)")
     for path in takes:
         eye = np.array(json.loads((path / "start_pose_by_eye.json").read_text())["keypoints"])
+        boxes = json.loads((path / "hand_boxes_by_eye.json").read_text())["boxes"]
         for start in starts:
             take, results = solve(path, "right", eye if start else None)
             if frames:
@@ -183,7 +184,6 @@ def real_table(starts=(False, True), frames: int | None = None):
                 cv2.imwrite(str(out), img)
             m = other_world.summarise(results)
             e = other_world.by_eye(results[0].keypoints, eye)
-            boxes = json.loads((path / "hand_boxes_by_eye.json").read_text())["boxes"]
             off = sum(other_world.off_the_hand(r.keypoints, b, take.intrinsics) for r, b in zip(results, boxes))
             print(f"{path.name:18s} {'yes' if start else 'no':5s} {m['frames']:6d} {m['lost']:4d} {off:3d} "
                   f"{m['ms_median']:6.0f} {m['ms_p95']:6.0f} {m['residual_mm']:5.1f} {expl0 * 100:5.1f} "

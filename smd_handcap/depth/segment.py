@@ -19,6 +19,13 @@ def depth_band_mask(depth: np.ndarray, z_near: float, z_far: float) -> np.ndarra
     return (depth >= z_near) & (depth <= z_far)
 
 
+def _seed_pixels(seeds_uv: np.ndarray, shape) -> tuple[np.ndarray, np.ndarray]:
+    """(u, v) int pixel columns and rows of seeds (N,2 u,v), rounded and kept on an image of `shape` (H,W)."""
+    h, w = shape
+    return (np.clip(np.rint(seeds_uv[:, 0]).astype(int), 0, w - 1),
+            np.clip(np.rint(seeds_uv[:, 1]).astype(int), 0, h - 1))
+
+
 def components_touching(mask: np.ndarray, seeds_uv: np.ndarray, min_pixels: int = 30) -> np.ndarray:
     """(H,W) bool: the connected components of `mask` that contain any seed pixel (N,2 u,v)."""
     # components of the mask with 1-2 px sensor holes bridged, so a finger separated from
@@ -26,9 +33,7 @@ def components_touching(mask: np.ndarray, seeds_uv: np.ndarray, min_pixels: int 
     bridged = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8))
     # (the labels alone: OpenCV's statistics cost 4x the labelling, the areas are one count)
     n, labels = cv2.connectedComponents(bridged, connectivity=8)
-    h, w = mask.shape
-    u = np.clip(np.rint(seeds_uv[:, 0]).astype(int), 0, w - 1)
-    v = np.clip(np.rint(seeds_uv[:, 1]).astype(int), 0, h - 1)
+    u, v = _seed_pixels(seeds_uv, mask.shape)
     hit = np.flatnonzero(np.bincount(labels[v, u], minlength=n)[1:]) + 1     # (0: background)
     if len(hit) == 0:
         return np.zeros_like(mask, dtype=bool)
@@ -78,21 +83,20 @@ def segment_predicted(depth: np.ndarray, intr: Intrinsics, model_points: np.ndar
     # cut before the components: a limb beside the hand that joins it only through the
     # forearm (the upper arm of a body behind) is then not part of the hand's component
     mask = wrist_cut(crop, mask, crop_intr, wrist, forward, wrist_margin)
+    local = seeds - [x0, y0]
     if reach is not None:
         # a box or a second hand touching a fingertip joins its component: what lies past the
         # hand's own reach is not hand, however it is joined
-        mask &= within_reach(crop, crop_intr, seeds - [x0, y0], reach)
-    out[y0:y1, x0:x1] = components_touching(mask, seeds - [x0, y0])
+        mask &= within_reach(crop, crop_intr, local, reach)
+    out[y0:y1, x0:x1] = components_touching(mask, local)
     return out
 
 
 def within_reach(depth: np.ndarray, intr: Intrinsics, seeds_uv: np.ndarray, reach: float) -> np.ndarray:
     """(H,W) bool: pixels whose distance across the image to the nearest seed (N,2 u,v),
     in metres at the pixel's own depth (m), is under `reach` m."""
-    h, w = depth.shape
-    free = np.ones((h, w), np.uint8)
-    u = np.clip(np.rint(seeds_uv[:, 0]).astype(int), 0, w - 1)
-    v = np.clip(np.rint(seeds_uv[:, 1]).astype(int), 0, h - 1)
+    free = np.ones(depth.shape, np.uint8)
+    u, v = _seed_pixels(seeds_uv, depth.shape)
     free[v, u] = 0
     px = cv2.distanceTransform(free, cv2.DIST_L2, 3)            # px to the nearest seed
     return px * depth < reach * intr.fx
