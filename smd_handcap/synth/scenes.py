@@ -156,6 +156,11 @@ class SceneTake:
         if self.scene == "clutter":
             self.props["things"] = self._things(rng, c0, int(rng.integers(3, 6)), on_desk=False)
 
+    def add_clutter(self, rng: np.random.Generator, n: int) -> None:
+        """n more boxes or cylinders at the hand's depth, 9-20 cm from it (the clutter scene's
+        props), in any scene: the part classifier's training puts them beside every kind of hand."""
+        self.props["things"] = self.props.get("things", []) + self._things(rng, self.keypoints[0].mean(0), n, False)
+
     def _things(self, rng, c0, n, on_desk):
         """n boxes or cylinders around c0 (3,): 9-20 cm away across the image."""
         out = []

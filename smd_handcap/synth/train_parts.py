@@ -15,6 +15,12 @@ shape seeds 11-13, no eval_motions.py motion, no seed of its takes):
   strengths drawn per frame, 320x240 and 640x480.
 Per frame up to `--per-class` pixels of each part are drawn ('other' mostly within 0.15-0.3 m
 of the hand, where it matters), then every class is cut to the rarest class's count (balanced).
+Two options, off for the shipped model (docs/tuning.md: what they did on renders and on the
+real takes): `--clutter-share`, that share of the other scenes' frames with 1-4 boxes or
+cylinders beside the hand (a small thing at the hand's depth is what the forest calls
+fingers); `--hard-frames`, a
+second round: that many new frames' pixels the first forest labels wrongly join the samples
+and the forest is trained again on all of them (hard examples, as a bootstrapped detector's).
 OpenCV's random trees (cv2.ml.RTrees) are trained on the features; their nodes are read
 from the saved model, and each leaf's class distribution is counted from the training
 pixels that reach it (Shotton et al.: a distribution per leaf, not one vote).
@@ -122,9 +128,35 @@ def sample_pixels(depth: np.ndarray, labels: np.ndarray, intr: Intrinsics, centr
     return ys[idx], xs[idx]
 
 
+def mistaken_pixels(depth: np.ndarray, labels: np.ndarray, intr: Intrinsics, centre: np.ndarray,
+                    per_class: int, rng: np.random.Generator, forest: Forest) -> tuple[np.ndarray, np.ndarray]:
+    """(ys, xs) (N,) of up to per_class pixels of each part that `forest` labels wrongly (its
+    leaves' distributions, unsmoothed), of the valid pixels within 0.3 m of `centre` (3,) m
+    and every hand and forearm pixel: the boxes it calls fingers, the curled fingers it calls
+    other (hard examples, as a bootstrapped detector's)."""
+    ys, xs = np.nonzero((depth > 0) & (labels >= 0))
+    z = depth[ys, xs]
+    dist = np.linalg.norm(np.stack([(xs - intr.cx) / intr.fx * z, (ys - intr.cy) / intr.fy * z, z], 1) - centre,
+                          axis=1)
+    lab = labels[ys, xs]
+    near = (dist < 0.3) | (lab > 0)
+    ys, xs, lab = ys[near], xs[near], lab[near]
+    if not len(ys):
+        return ys, xs
+    wrong = np.argmax(forest.probs(forest.leaves(depth, intr, ys, xs)), axis=1) != lab
+    picks = [rng.choice(pool, min(per_class, len(pool)), replace=False)
+             for pool in (np.nonzero(wrong & (lab == k))[0] for k in range(len(PARTS))) if len(pool)]
+    idx = np.concatenate(picks) if picks else np.zeros(0, np.intp)
+    return ys[idx], xs[idx]
+
+
 def render_samples(n_frames: int, hands: tuple, offsets: np.ndarray, per_class: int, seed: int,
-                   hires_share: float = 1 / 3, log=print) -> tuple[np.ndarray, np.ndarray]:
-    """(X (N,F) float32 features, y (N,) int32 parts) from n_frames random labelled renders."""
+                   hires_share: float = 1 / 3, clutter_share: float = 0.0, mistakes_of: Forest | None = None,
+                   log=print) -> tuple[np.ndarray, np.ndarray]:
+    """(X (N,F) float32 features, y (N,) int32 parts) from n_frames random labelled renders;
+    `clutter_share` of the frames of scenes other than clutter get 1-4 boxes or cylinders
+    beside the hand (`SceneTake.add_clutter`); with `mistakes_of`, the pixels that forest
+    labels wrongly (`mistaken_pixels`) instead of `sample_pixels`' draw."""
     rng = np.random.default_rng(seed)
     models = [make_hand(h, ASSETS) for h in hands]
     library = {m: motion_params(m, 120) for m in MOTIONS}
@@ -135,9 +167,13 @@ def render_samples(n_frames: int, hands: tuple, offsets: np.ndarray, per_class: 
         scene = SCENES[rng.integers(len(SCENES))]
         intr = Intrinsics.default(640, 480) if rng.random() < hires_share else Intrinsics.default(320, 240)
         take = SceneTake(scene, hand, random_pose(rng, scene, library), intr, seed=int(rng.integers(1 << 30)))
+        if clutter_share and scene != "clutter" and rng.random() < clutter_share:
+            take.add_clutter(rng, int(rng.integers(1, 5)))
         clean, labels = labelled_frame(take, 0)
         depth = random_sensor(rng).apply(clean, rng, intr.fx)
-        ys, xs = sample_pixels(depth, labels, intr, take.keypoints[0].mean(0), per_class, rng)
+        centre = take.keypoints[0].mean(0)
+        ys, xs = (sample_pixels(depth, labels, intr, centre, per_class, rng) if mistakes_of is None else
+                  mistaken_pixels(depth, labels, intr, centre, per_class, rng, mistakes_of))
         if len(ys):
             X.append(features(depth, intr, ys, xs, offsets))
             y.append(labels[ys, xs].astype(np.int32))
@@ -208,35 +244,50 @@ def _right_children(levels: np.ndarray, feature: np.ndarray) -> np.ndarray:
     return right
 
 
+def fit_forest(X: np.ndarray, y: np.ndarray, offsets: np.ndarray, trees: int, max_depth: int, min_samples: int,
+               active_vars: int, seed: int) -> Forest:
+    """cv2.ml.RTrees trained on (X, y), as a Forest (`forest_from_rtrees`)."""
+    rt = cv2.ml.RTrees_create()
+    rt.setMaxDepth(max_depth)
+    rt.setMinSampleCount(min_samples)
+    rt.setActiveVarCount(min(active_vars, X.shape[1]))
+    rt.setCalculateVarImportance(False)
+    rt.setTermCriteria((cv2.TERM_CRITERIA_MAX_ITER, trees, 0))
+    cv2.setRNGSeed(seed)
+    rt.train(X, cv2.ml.ROW_SAMPLE, y)
+    return forest_from_rtrees(rt, offsets, X, y)
+
+
 def train(out: Path, frames: int = 3000, hands: tuple = hand_specs(8), trees: int = 5, max_depth: int = 18,
           n_features: int = 200, per_class: int = 60, min_samples: int = 20, active_vars: int = 30,
-          seed: int = 0, log=print) -> Path:
-    """Render, train, write the model to `out` (.npz); returns the path."""
+          seed: int = 0, clutter_share: float = 0.0, hard_frames: int = 0, log=print) -> Path:
+    """Render, train, write the model to `out` (.npz); returns the path. With `hard_frames`,
+    a second round: that many new frames' pixels the first forest labels wrongly
+    (`mistaken_pixels`) join the samples and the forest is trained again on all of them."""
     cv2.setNumThreads(1)
     t0 = time.time()
     rng = np.random.default_rng(seed)
     offsets = random_offsets(n_features, rng)
     log(f"rendering {frames} frames of {len(hands)} hands ...")
-    X, y = render_samples(frames, hands, offsets, per_class, seed + 1, log=log)
+    X, y = render_samples(frames, hands, offsets, per_class, seed + 1, clutter_share=clutter_share, log=log)
     X, y = balance(X, y, rng)
-    t_render = time.time() - t0
-    log(f"{len(y)} balanced samples x {n_features} features ({t_render:.0f} s); training {trees} trees ...")
-    rt = cv2.ml.RTrees_create()
-    rt.setMaxDepth(max_depth)
-    rt.setMinSampleCount(min_samples)
-    rt.setActiveVarCount(min(active_vars, n_features))
-    rt.setCalculateVarImportance(False)
-    rt.setTermCriteria((cv2.TERM_CRITERIA_MAX_ITER, trees, 0))
-    cv2.setRNGSeed(seed)
-    rt.train(X, cv2.ml.ROW_SAMPLE, y)
-    forest = forest_from_rtrees(rt, offsets, X, y)
+    log(f"{len(y)} balanced samples x {n_features} features ({time.time() - t0:.0f} s); training {trees} trees ...")
+    forest = fit_forest(X, y, offsets, trees, max_depth, min_samples, active_vars, seed)
+    if hard_frames:
+        log(f"rendering {hard_frames} more frames for the pixels that forest labels wrongly ...")
+        Xh, yh = render_samples(hard_frames, hands, offsets, per_class, seed + 2, clutter_share=clutter_share,
+                                mistakes_of=forest, log=log)
+        log(f"{len(yh)} hard samples ({np.bincount(yh, minlength=len(PARTS)).tolist()} per part); training again ...")
+        X, y = balance(np.concatenate([X, Xh]), np.concatenate([y, yh]), rng)
+        forest = fit_forest(X, y, offsets, trees, max_depth, min_samples, active_vars, seed)
     t_all = time.time() - t0
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     forest.save(out, meta=dict(
         trained_on="smd_handcap synth renders (synth/train_parts.py) of the built-in hand, varied hands and the "
                    "MIT WebXR generic right hand (tests/assets/webxr-generic-hand)",
-        hands=list(hands), frames=frames, samples=int(len(y)), trees=trees, max_depth=max_depth,
+        hands=list(hands), frames=frames, hard_frames=hard_frames, clutter_share=clutter_share,
+        samples=int(len(y)), trees=trees, max_depth=max_depth,
         min_samples=min_samples, active_vars=active_vars, per_class=per_class, seed=seed,
         scenes=list(SCENES), motions=list(MOTIONS), train_seconds=round(t_all, 1)))
     log(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB, {len(forest.feature)} nodes, "
@@ -255,14 +306,19 @@ def main(argv=None) -> int:
     ap.add_argument("--per-class", type=int, default=60)
     ap.add_argument("--min-samples", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--clutter-share", type=float, default=0.0,
+                    help="share of the other scenes' frames with boxes and cylinders beside the hand")
+    ap.add_argument("--hard-frames", type=int, default=0,
+                    help="frames of the second round (the pixels the first forest labels wrongly; 0: one round)")
     ap.add_argument("--tiny", action="store_true",
                     help="a smoke test: 6 frames of the built-in right hand, 1 tree of depth 6, 32 features")
     a = ap.parse_args(argv)
     hands = hand_specs(a.shapes)
     if a.tiny:
-        hands, a.frames, a.trees, a.depth, a.features, a.per_class, a.min_samples = \
-            ("builtin:right",), 6, 1, 6, 32, 40, 5
-    train(a.out, a.frames, hands, a.trees, a.depth, a.features, a.per_class, a.min_samples, seed=a.seed)
+        hands, a.frames, a.trees, a.depth, a.features, a.per_class, a.min_samples, a.hard_frames = \
+            ("builtin:right",), 6, 1, 6, 32, 40, 5, 3
+    train(a.out, a.frames, hands, a.trees, a.depth, a.features, a.per_class, a.min_samples, seed=a.seed,
+          clutter_share=a.clutter_share, hard_frames=a.hard_frames)
     return 0
 
 

@@ -212,3 +212,25 @@ def test_tiny_training_runs_and_its_model_predicts(tmp_path):
     labels, probs = tiny.predict(depth, INTR, nearest_blob(depth))
     assert (labels >= 0).sum() > 1000 and labels.max() < len(PARTS)
     assert len(np.unique(labels[labels >= 0])) >= 3
+
+
+def test_clutter_added_to_a_scene_stands_beside_the_hand_as_other():
+    take, depth, labels = render("webxr:left", pose())
+    more = SceneTake("plain", make_hand("webxr:left", ASSETS), pose(), INTR, seed=7)
+    more.add_clutter(np.random.default_rng(3), 4)
+    depth2, labels2 = labelled_frame(more, 0)
+    hand = labels >= PART_INDEX["palm"]
+    np.testing.assert_array_equal(labels2[hand & (labels2 >= PART_INDEX["palm"])],
+                                  labels[hand & (labels2 >= PART_INDEX["palm"])])
+    things = (labels2 == PART_INDEX["other"]) & (depth2 < depth - 0.1)      # before the wall ...
+    assert (things & (np.abs(depth2 - np.median(depth[hand])) < 0.05)).sum() > 100   # ... at the hand's depth
+
+
+def test_hard_examples_are_the_pixels_the_forest_labels_wrongly(clf):
+    take, depth, labels = render("webxr:left", pose(), scene="clutter", sensor_seed=1)
+    centre = take.keypoints[0].mean(0)
+    ys, xs = train_parts.mistaken_pixels(depth, labels, INTR, centre, 50, np.random.default_rng(0), clf.forest)
+    assert len(ys) > 50
+    pred = np.argmax(clf.forest.probs(clf.forest.leaves(depth, INTR, ys, xs)), axis=1)
+    assert np.all(pred != labels[ys, xs])
+    assert np.bincount(labels[ys, xs], minlength=len(PARTS)).max() <= 50
