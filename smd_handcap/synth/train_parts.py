@@ -286,10 +286,10 @@ def train(out: Path, frames: int = 3000, hands: tuple = hand_specs(8), trees: in
     forest.save(out, meta=dict(
         trained_on="smd_handcap synth renders (synth/train_parts.py) of the built-in hand, varied hands and the "
                    "MIT WebXR generic right hand (tests/assets/webxr-generic-hand)",
-        hands=list(hands), frames=frames, hard_frames=hard_frames, clutter_share=clutter_share,
-        samples=int(len(y)), trees=trees, max_depth=max_depth,
+        hands=list(hands), frames=frames, samples=int(len(y)), trees=trees, max_depth=max_depth,
         min_samples=min_samples, active_vars=active_vars, per_class=per_class, seed=seed,
-        scenes=list(SCENES), motions=list(MOTIONS), train_seconds=round(t_all, 1)))
+        scenes=list(SCENES), motions=list(MOTIONS), train_seconds=round(t_all, 1),
+        **{k: v for k, v in (("clutter_share", clutter_share), ("hard_frames", hard_frames)) if v}))
     log(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB, {len(forest.feature)} nodes, "
         f"depth {forest.max_level}; {t_all:.0f} s)")
     return out
