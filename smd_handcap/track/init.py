@@ -309,6 +309,18 @@ def part_probs(depth: np.ndarray, intr: Intrinsics) -> np.ndarray:
     return PartClassifier.load().predict(depth, intr, blob, stride=2)[1]
 
 
+def classify_more(depth: np.ndarray, intr: Intrinsics, probs: np.ndarray, mask: np.ndarray) -> None:
+    """Add to `probs` (H,W,P), `part_probs`' of this frame, the pixels of `mask` (H,W) bool it
+    has none for (its grid's): a place off the nearest surface (the hand beside a box that is
+    nearer the camera) would otherwise have no share to be judged by."""
+    todo = mask & (probs.max(-1) <= 0) & (depth > 0)
+    if not todo[::2, ::2].any():
+        return
+    more = PartClassifier.load().predict(depth, intr, todo, stride=2)[1]
+    new = more.max(-1) > 0
+    probs[new] = more[new]
+
+
 def hand_share(probs: np.ndarray, mask: np.ndarray) -> float:
     """Mean probability (0-1) of palm, thumb or fingers over `mask`'s classified pixels."""
     sel = mask & (probs.max(-1) > 0)

@@ -62,7 +62,9 @@ class InitSettings:
     settle: int = 2                   # then solves on the pose's own segmentation (0: off)
     recover_fingers: bool = True      # after a loss, also try the last palm with digits curled / open
     regions: int = 4                  # places the hand may be (init.hand_regions), tried while the fit is doubtful
-    hand_share: float = 0.6           #   if the part classifier calls this much of the place hand
+    hand_share: float = 0.6           #   the likeliest place's clear fit is taken if the part classifier
+                                      #   calls this much of it hand
+    other_share: float = 0.5          # another place is tried if it calls this much of it hand
 
 
 @dataclass

@@ -744,8 +744,8 @@ class Tracker:
         s = self.settings.init
         best, total = None, 0
         for k, est in enumerate(self._places(depth)):
-            share = init.hand_share(self._part_probs(depth), est.mask) if s.regions > 1 else 1.0
-            if k > 0 and share < s.hand_share:
+            share = init.hand_share(self._part_probs(depth, est.mask), est.mask) if s.regions > 1 else 1.0
+            if k > 0 and share < s.other_share:
                 continue
             got = self._initialise_on(depth, est)
             if got is None:
@@ -777,13 +777,17 @@ class Tracker:
     def _place_score(self, depth, p, problem) -> float:
         """Lower is likelier the hand: the fit's badness at p over the share of its
         segmentation's pixels the part classifier calls hand (`init.hand_share`)."""
-        share = init.hand_share(self._part_probs(depth), self._mask_of(problem.obs))
+        mask = self._mask_of(problem.obs)
+        share = init.hand_share(self._part_probs(depth, mask), mask)
         return _place_badness(problem.fit_report(p), share)
 
-    def _part_probs(self, depth) -> np.ndarray:
-        """`init.part_probs` of this frame, made once per frame."""
+    def _part_probs(self, depth, mask=None) -> np.ndarray:
+        """`init.part_probs` of this frame, made once per frame; with `mask` (H,W) bool, its
+        pixels not classified yet added (`init.classify_more`)."""
         if self._parts is None or self._parts[0] is not depth:
             self._parts = (depth, init.part_probs(depth, self.intr))
+        if mask is not None:
+            init.classify_more(depth, self.intr, self._parts[1], mask)
         return self._parts[1]
 
     @staticmethod

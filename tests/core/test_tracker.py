@@ -546,7 +546,7 @@ def test_a_frame_lost_by_tracking_is_searched_for_again_at_once():
     """A hand that moved further than the prediction follows (real takes kept every 20th
     frame): the tracked solve comes out lost, and the same frame's fresh search finds it
     (`lost.search_again`); without it the frame is lost and only the next one starts again."""
-    got, truth = _moved_hand([0.07, -0.05, 0.0])       # 9 cm aside, the fingers 20 frames on
+    got, truth = _moved_hand([-0.08, -0.05, 0.0])      # 9 cm aside, the fingers 20 frames on
     assert got[False].lost
     assert not got[True].lost
     assert np.linalg.norm(got[True].keypoints - truth, axis=1).mean() < 0.02       # found there
@@ -585,3 +585,30 @@ def test_a_start_size_fitted_to_its_limit_is_not_taken(tmp_path):
     given = tracker.scale
     tracker.track(take.read(0))
     assert SCALE_LIMITS[0] + 0.05 < tracker.scale and tracker.scale == pytest.approx(given)
+
+
+def test_a_hand_beside_a_nearer_box_is_found_from_the_depth_alone():
+    """A box 5 cm nearer the camera than an open hand and 12 cm aside (clutter on a shelf):
+    the search's likeliest place is the box (the nearest surface), and the hand, a surface of
+    its own, had no part probabilities to be judged by (they were made on the nearest surface
+    only), so the box was kept. The hand's place is classified when it is looked at
+    (`init.classify_more`) and wins. (No forearm, as if a sleeve began at the wrist: a hand
+    with its forearm to the image's edge is more than `init.MAX_AREA` as a further place.)"""
+    from smd_handcap.synth import raster
+    from smd_handcap.synth.scenes import box_mesh
+    model, intr = default_hand(), Intrinsics.default(320, 240)
+    p = synth.motion_params("grasp", 1)[0]
+    p[6:] = 0.0                                                      # the hand open
+    kp = kinematics.keypoints(model, p)
+    box = raster.render_depth(*box_mesh(kp.mean(0) + [0.12, -0.02, -0.05], [0.025, 0.035, 0.02]), intr)
+    hand = synth.render_frame(model, p, intr, wall_z=None, forearm=False)
+    depth = SensorModel().apply(np.where((box > 0) & ((hand == 0) | (box < hand)), box, hand),
+                                np.random.default_rng(0))
+    assert init.nearest_blob(depth)[box > 0].mean() > 0.9           # the box is the nearest surface
+    probs = init.part_probs(depth, intr)
+    on_hand = (hand > 0) & (box == 0) & (np.abs(depth - hand) < 0.01)
+    assert probs[on_hand].max() == 0                                 # ... and the only one classified
+    init.classify_more(depth, intr, probs, on_hand)
+    assert init.hand_share(probs, on_hand) > 0.5
+    r = Tracker(model, intr, TrackerSettings().changed(calibration__size_frames=0)).track(depth)
+    assert not r.lost and np.linalg.norm(r.keypoints - kp, axis=-1).mean() < 0.01
