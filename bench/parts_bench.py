@@ -23,13 +23,17 @@ frames a part (palm, thumb, fingers) is not found; side = % frames whose thumb s
 (parts.thumb_side, the thumb centre's side of the palm→fingers axis in the image) is right,
 of the frames where the true side is clear (|sine| > 0.25; a thumb centre on the axis is
 neither); ms = predict per frame (one core), px = pixels classified.
-Real frames (tests/assets/realdata/sr305): colour overlays to build/parts_overlays/ (the nearest
+Real frames (tests/assets/realdata/sr305): how well the hand is told from the rest of the frame
+by the boxes drawn around it by eye (`real_separation`: the mean hand probability in the box's
+hand and outside the box, and their AUC; the only real-data measure of the classifier, never
+trained on); colour overlays to build/parts_overlays/ (the nearest
 blob, the start's hand region and the whole image classified; other grey, forearm orange,
 palm green, thumb magenta, fingers cyan; white-ringed dots the centres).
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import time
 from pathlib import Path
@@ -50,7 +54,7 @@ from smd_handcap.synth.part_labels import labelled_frame  # noqa: E402
 from smd_handcap.synth.real_sensor import RealSensorModel  # noqa: E402
 from smd_handcap.synth.scene_takes import make_hand  # noqa: E402
 from smd_handcap.synth.scenes import SceneTake, scene_poses  # noqa: E402
-from smd_handcap.track.init import hand_region, nearest_blob  # noqa: E402
+from smd_handcap.track.init import DEEP_BLOB, hand_region, nearest_blob  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 ASSETS = REPO / "tests" / "assets" / "webxr-generic-hand"
@@ -250,6 +254,59 @@ def real_overlays(clf, log=print) -> None:
     log(f"overlays in {OVERLAYS} (a right hand, palm to the camera: thumb side > 0 is right)")
 
 
+HAND_DEPTH = 0.12        # m: a box's pixels this far behind its nearest ones are taken as its hand
+BOX_MARGIN = 10          # px: pixels this near a box are neither inside nor outside it
+
+
+def real_separation(clf, log=print) -> dict:
+    """How well the classifier tells the real hand from the rest of a real frame, on the
+    hand boxes drawn by eye (tests/assets/realdata/sr305/*/hand_boxes_by_eye.json): the
+    tracker's probabilities (init.part_probs: the nearest surface DEEP_BLOB deep, every 2nd
+    pixel), hand = palm + thumb + fingers. `in`: the mean over the box's pixels at most
+    HAND_DEPTH behind its nearest ones (the hand, by the box); `out`: over the pixels farther
+    than BOX_MARGIN from the box (the head, the body, the forearm's far end); `auc`: the chance
+    that a pixel of the first scores above one of the second. Returns {take: (in, out, auc)}."""
+    log(f"{'take':17s} {'frames':>6s} {'in':>6s} {'out':>6s} {'auc':>6s}   (per frame: in / out)")
+    got = {}
+    for folder in sorted(p for p in REAL.iterdir() if p.is_dir()):
+        boxes = json.loads((folder / "hand_boxes_by_eye.json").read_text())["boxes"]
+        take = Take.open(folder)
+        ins, outs, frames = [], [], []
+        for i, (u0, v0, u1, v1) in enumerate(boxes):
+            depth = take.read(i)
+            probs = clf.predict(depth, take.intrinsics, nearest_blob(depth, DEEP_BLOB), stride=2)[1]
+            hand = probs[..., [PARTS.index(k) for k in ("palm", "thumb", "fingers")]].sum(-1)
+            done = probs.max(-1) > 0
+            box = np.zeros(depth.shape, bool)
+            box[v0:v1 + 1, u0:u1 + 1] = True
+            near = np.zeros_like(box)
+            near[max(v0 - BOX_MARGIN, 0):v1 + BOX_MARGIN + 1, max(u0 - BOX_MARGIN, 0):u1 + BOX_MARGIN + 1] = True
+            z = depth[box & done]
+            inside = box & done & (depth <= np.percentile(z, 2) + HAND_DEPTH) if len(z) else box & done
+            ins.append(hand[inside])
+            outs.append(hand[done & ~near])
+            frames.append(f"{ins[-1].mean():.2f}/{outs[-1].mean() if outs[-1].size else float('nan'):.2f}")
+        a, b = np.concatenate(ins), np.concatenate(outs)
+        auc = _auc(a, b)
+        got[folder.name] = (float(a.mean()), float(b.mean()) if b.size else float("nan"), auc)
+        log(f"{folder.name:17s} {len(boxes):6d} {a.mean():6.2f} {b.mean() if b.size else float('nan'):6.2f} "
+            f"{auc:6.2f}   " + " ".join(frames))
+    return got
+
+
+def _auc(pos: np.ndarray, neg: np.ndarray) -> float:
+    """P(a random `pos` score > a random `neg` one), ties half (the Mann-Whitney U over n·m)."""
+    if not len(pos) or not len(neg):
+        return float("nan")
+    ranks = np.argsort(np.argsort(np.concatenate([pos, neg]), kind="stable"), kind="stable").astype(float)
+    both = np.concatenate([pos, neg])
+    for v in np.unique(both):                       # ties: their mean rank
+        same = both == v
+        if same.sum() > 1:
+            ranks[same] = ranks[same].mean()
+    return float((ranks[:len(pos)].sum() - len(pos) * (len(pos) - 1) / 2) / (len(pos) * len(neg)))
+
+
 def main(argv=None) -> int:
     cv2.setNumThreads(1)
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -274,7 +331,9 @@ def main(argv=None) -> int:
         print("\npredict timing, 320x240, one core:")
         timing(clf)
     if not a.no_real:
-        print("\nreal frames (SR305, right hand, no ground truth):")
+        print("\nreal frames (SR305, right hand, no ground truth): the hand against the rest, by the boxes")
+        real_separation(clf)
+        print("\nreal frames, per frame:")
         real_overlays(clf)
     return 0
 

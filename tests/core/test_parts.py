@@ -234,3 +234,17 @@ def test_hard_examples_are_the_pixels_the_forest_labels_wrongly(clf):
     pred = np.argmax(clf.forest.probs(clf.forest.leaves(depth, INTR, ys, xs)), axis=1)
     assert np.all(pred != labels[ys, xs])
     assert np.bincount(labels[ys, xs], minlength=len(PARTS)).max() <= 50
+
+
+def test_the_shipped_classifier_tells_the_real_hand_from_the_rest_of_the_frame(clf):
+    """On both real SR305 takes (never trained on), by the boxes drawn around the hand by eye:
+    a hand pixel scores above a pixel of the head, the body or the forearm's end at least 4
+    times in 5 (bench/parts_bench.py `real_separation`; a retrained forest measured 0.85 and
+    0.85 against the shipped 0.87 and 0.91). The AUC itself on known scores first."""
+    from bench.parts_bench import _auc, real_separation
+    assert _auc(np.array([1.0, 2.0, 3.0]), np.array([0.0])) == 1.0
+    assert _auc(np.array([0.0, 1.0]), np.array([0.0, 1.0])) == 0.5
+    got = real_separation(clf, log=lambda *_: None)
+    assert len(got) == 2
+    for take, (inside, outside, auc) in got.items():
+        assert auc > 0.8 and inside > outside + 0.2, take
