@@ -169,8 +169,11 @@ class SMD:
             n_evals += 1
             if Hv is None:
                 Hv = np.zeros(n)
-            # one finiteness test for all three (NaN and inf survive the dot products)
-            if not math.isfinite(E + float(g @ g) + float(Hv @ Hv)):
+            # one finiteness test for all three (NaN and inf survive the dot products; a
+            # gradient too large to square is caught here too, and not a warning)
+            with np.errstate(over="ignore", invalid="ignore"):
+                blown = not math.isfinite(E + float(g @ g) + float(Hv @ Hv))
+            if blown:
                 # The last step landed where the objective is undefined (e.g. the model left
                 # the depth map). Go back, halve the step sizes, forget v: a bad step must not
                 # propagate into a and v.
