@@ -234,10 +234,11 @@ def test_nonfinite_objective_is_survived():
 def test_a_gradient_too_large_to_square_is_a_blown_step_not_a_warning():
     # beyond p = 2 the Jacobian is 1e200: E stays finite, g·g overflows; the step is taken
     # back as for a non-finite objective, with no RuntimeWarning from the solver on the
-    # user's console (this test problem's own Hv product may warn: not the solver's)
+    # user's console (this test problem's own Hv product overflows too: not the solver's)
     import warnings
     P = LeastSquaresProblem(lambda p: p - 3.0, lambda p: np.eye(1) * (1e200 if p[0] > 2.0 else 1.0), 1)
     with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", category=RuntimeWarning, module=r"solver\.problem")
         warnings.filterwarnings("error", category=RuntimeWarning, module=r"solver\.smd")
         r = SMD(eta0=3.0).minimize(P, [0.0], max_iter=50)
     assert np.all(np.isfinite(r.p)) and r.p[0] <= 2.0
