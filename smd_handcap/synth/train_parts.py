@@ -101,17 +101,22 @@ def random_sensor(rng: np.random.Generator) -> RealSensorModel:
                            dark_fraction=rng.uniform(0.0, 0.08), grazing_deg=rng.uniform(65, 80))
 
 
+def labelled_pixels(depth: np.ndarray, labels: np.ndarray, intr: Intrinsics, centre: np.ndarray):
+    """(ys, xs, parts, dist) (N,) of the valid labelled pixels: rows, columns, part index and
+    distance m of the surface point to `centre` (3,) m (the hand's keypoint mean)."""
+    ys, xs = np.nonzero((depth > 0) & (labels >= 0))
+    z = depth[ys, xs]
+    dist = np.linalg.norm(np.stack([(xs - intr.cx) / intr.fx * z, (ys - intr.cy) / intr.fy * z, z], 1) - centre,
+                          axis=1)
+    return ys, xs, labels[ys, xs], dist
+
+
 def sample_pixels(depth: np.ndarray, labels: np.ndarray, intr: Intrinsics, centre: np.ndarray,
                   per_class: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """(ys, xs) (N,) of up to per_class valid pixels of each part; 'other' half from within
     0.15 m of `centre` (3,) m (the hand's keypoint mean: a held object, clutter, the torso
     just behind), 30 % within 0.3 m, 20 % from anywhere."""
-    valid = (depth > 0) & (labels >= 0)
-    ys, xs = np.nonzero(valid)
-    lab = labels[ys, xs]
-    z = depth[ys, xs]
-    dist = np.linalg.norm(np.stack([(xs - intr.cx) / intr.fx * z, (ys - intr.cy) / intr.fy * z, z], 1) - centre,
-                          axis=1)
+    ys, xs, lab, dist = labelled_pixels(depth, labels, intr, centre)
     picks = []
     for k in range(len(PARTS)):
         if k == 0:
@@ -134,11 +139,7 @@ def mistaken_pixels(depth: np.ndarray, labels: np.ndarray, intr: Intrinsics, cen
     leaves' distributions, unsmoothed), of the valid pixels within 0.3 m of `centre` (3,) m
     and every hand and forearm pixel: the boxes it calls fingers, the curled fingers it calls
     other (hard examples, as a bootstrapped detector's)."""
-    ys, xs = np.nonzero((depth > 0) & (labels >= 0))
-    z = depth[ys, xs]
-    dist = np.linalg.norm(np.stack([(xs - intr.cx) / intr.fx * z, (ys - intr.cy) / intr.fy * z, z], 1) - centre,
-                          axis=1)
-    lab = labels[ys, xs]
+    ys, xs, lab, dist = labelled_pixels(depth, labels, intr, centre)
     near = (dist < 0.3) | (lab > 0)
     ys, xs, lab = ys[near], xs[near], lab[near]
     if not len(ys):
