@@ -62,7 +62,7 @@ REAL = REPO / "tests" / "assets" / "realdata" / "sr305"
 OVERLAYS = REPO / "build" / "parts_overlays"
 _K = dofs.KEYPOINT_NAMES
 KP_CENTRES = {
-    "palm": [0] + [_K.index(f"{f}_mcp") for f in dofs.FINGERS],
+    "palm": list(dofs.PALM_KEYPOINTS),
     "thumb": [_K.index(f"thumb_{j}") for j in ("mcp", "ip", "tip")],
     "fingers": [_K.index(f"{f}_{j}") for f in dofs.FINGERS for j in ("pip", "dip", "tip")],
 }

@@ -72,15 +72,12 @@ def by_eye(keypoints: np.ndarray, eye: np.ndarray) -> dict:
     return {"thumb_mm": thumb, "tips_mm": tips, "mirrored": mirrored}
 
 
-PALM = (0, 5, 9, 13, 17)     # wrist and the four MCPs: the palm's keypoints
-
-
 def off_the_hand(keypoints: np.ndarray, box, intr: Intrinsics) -> bool:
-    """Whether the palm's centre (the mean of `PALM` of keypoints (21,3) m) projects outside
+    """Whether the palm's centre (the mean of `dofs.PALM_KEYPOINTS` of keypoints (21,3) m) projects outside
     `box` (u0, v0, u1, v1) px of the full frame; a lost frame (NaN) is not off the hand."""
     if not np.all(np.isfinite(keypoints)):
         return False
-    u, v = intr.project(keypoints[list(PALM)].mean(0)[None])[0]
+    u, v = intr.project(keypoints[list(dofs.PALM_KEYPOINTS)].mean(0)[None])[0]
     return not (box[0] <= u <= box[2] and box[1] <= v <= box[3])
 
 

@@ -127,4 +127,5 @@ KEYPOINT_SOURCE: tuple[tuple[str, str], ...] = (("palm", "head"),) + tuple(
     for src in ((f"{d}1", "head"), (f"{d}2", "head"), (f"{d}3", "head"), (f"{d}3", "tail"))
 )
 FINGERTIPS = tuple(i for i, n in enumerate(KEYPOINT_NAMES) if n.endswith("_tip"))
+PALM_KEYPOINTS = tuple(KEYPOINT_NAMES.index(n) for n in ("wrist",) + tuple(f"{f}_mcp" for f in FINGERS))  # the palm's
 assert len(KEYPOINT_NAMES) == 21 and len(KEYPOINT_SOURCE) == 21

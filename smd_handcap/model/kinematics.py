@@ -458,8 +458,7 @@ def fit_to_keypoints(model: HandModel, keypoints_cam: np.ndarray, p0: np.ndarray
     return p
 
 
-_PALM_KEYPOINTS = [dofs.KEYPOINT_NAMES.index(n) for n in
-                   ("wrist", "index_mcp", "middle_mcp", "ring_mcp", "little_mcp")]
+_PALM_KEYPOINTS = list(dofs.PALM_KEYPOINTS)
 
 
 def palm_from_keypoints(model: HandModel, keypoints_cam: np.ndarray) -> np.ndarray:
