@@ -45,7 +45,7 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from smd_handcap.depth.camera import Intrinsics  # noqa: E402
-from smd_handcap.depth.parts import PARTS, PartClassifier, part_centres, thumb_side  # noqa: E402
+from smd_handcap.depth.parts import PARTS, PartClassifier, hand_probability, part_centres, thumb_side  # noqa: E402
 from smd_handcap.eval.splits import split_specs  # noqa: E402
 from smd_handcap.io.take import Take  # noqa: E402
 from smd_handcap.model import dofs  # noqa: E402
@@ -54,7 +54,7 @@ from smd_handcap.synth.part_labels import labelled_frame  # noqa: E402
 from smd_handcap.synth.real_sensor import RealSensorModel  # noqa: E402
 from smd_handcap.synth.scene_takes import make_hand  # noqa: E402
 from smd_handcap.synth.scenes import SceneTake, scene_poses  # noqa: E402
-from smd_handcap.track.init import DEEP_BLOB, hand_region, nearest_blob  # noqa: E402
+from smd_handcap.track.init import hand_region, nearest_blob, part_probs  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 ASSETS = REPO / "tests" / "assets" / "webxr-generic-hand"
@@ -274,8 +274,8 @@ def real_separation(clf, log=print) -> dict:
         ins, outs, frames = [], [], []
         for i, (u0, v0, u1, v1) in enumerate(boxes):
             depth = take.read(i)
-            probs = clf.predict(depth, take.intrinsics, nearest_blob(depth, DEEP_BLOB), stride=2)[1]
-            hand = probs[..., [PARTS.index(k) for k in ("palm", "thumb", "fingers")]].sum(-1)
+            probs = part_probs(depth, take.intrinsics, clf)
+            hand = hand_probability(probs)
             done = probs.max(-1) > 0
             box = np.zeros(depth.shape, bool)
             box[v0:v1 + 1, u0:u1 + 1] = True

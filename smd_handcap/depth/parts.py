@@ -35,6 +35,12 @@ from .camera import Intrinsics
 
 PARTS = ("other", "forearm", "palm", "thumb", "fingers")
 PART_INDEX = {p: i for i, p in enumerate(PARTS)}
+HAND_PARTS = [PART_INDEX[p] for p in ("palm", "thumb", "fingers")]   # the parts that are hand
+
+
+def hand_probability(probs: np.ndarray) -> np.ndarray:
+    """(...) the probability of palm, thumb or fingers from part probabilities (..., P)."""
+    return probs[..., HAND_PARTS].sum(-1)
 BACKGROUND_M = 100.0     # what a probe off the image or on an invalid pixel reads
 CLIP_M = 0.3             # m: differences beyond are clipped (the far wall and the void alike)
 DEFAULT_PATH = Path(__file__).resolve().parents[1] / "data" / "parts_forest.npz"
@@ -326,7 +332,7 @@ def part_centres(depth: np.ndarray, intr: Intrinsics, probs: np.ndarray, mask: n
         return mean_shift_mode(pts[keep], w, bandwidth) if w.sum() >= min_area_m2 else None
 
     # the hand first (a palm-like neck or a finger-like box away from it does not pull a part)
-    hand = mode(p[:, [PART_INDEX[q] for q in ("palm", "thumb", "fingers")]].sum(1), BANDWIDTH["hand"])
+    hand = mode(hand_probability(p), BANDWIDTH["hand"])
     out: dict = {"hand": hand, "forearm": mode(p[:, PART_INDEX["forearm"]], BANDWIDTH["forearm"])}
     for part in ("palm", "thumb", "fingers"):
         out[part] = None if hand is None else mode(p[:, PART_INDEX[part]], BANDWIDTH[part], hand)

@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 
 from ..depth.camera import Intrinsics
-from ..depth.parts import PART_INDEX, PartClassifier, part_centres
+from ..depth.parts import PART_INDEX, PartClassifier, hand_probability, part_centres
 from ..depth.region import continued, surface_distance
 from ..model import dofs, kinematics
 from ..model.hand_model import HandModel, palm_normal
@@ -302,11 +302,12 @@ def estimate_from_parts(depth, intr, hand_length, probs, region) -> BlobEstimate
     return BlobEstimate(mask=mask, centre=centre, normal=normal, up=up, region=region)
 
 
-def part_probs(depth: np.ndarray, intr: Intrinsics) -> np.ndarray:
-    """(H,W,P) the part classifier's probabilities (depth/parts.py) over the surface the hand
-    may be on (`nearest_blob` DEEP_BLOB deep), every other pixel (the smoothing fills in)."""
+def part_probs(depth: np.ndarray, intr: Intrinsics, clf: PartClassifier | None = None) -> np.ndarray:
+    """(H,W,P) the part classifier's probabilities (depth/parts.py; `clf`, default the shipped
+    one) over the surface the hand may be on (`nearest_blob` DEEP_BLOB deep), every other
+    pixel (the smoothing fills in)."""
     blob = nearest_blob(depth, DEEP_BLOB)
-    return PartClassifier.load().predict(depth, intr, blob, stride=2)[1]
+    return (clf or PartClassifier.load()).predict(depth, intr, blob, stride=2)[1]
 
 
 def classify_more(depth: np.ndarray, intr: Intrinsics, probs: np.ndarray, mask: np.ndarray) -> None:
@@ -326,8 +327,7 @@ def hand_share(probs: np.ndarray, mask: np.ndarray) -> float:
     sel = mask & (probs.max(-1) > 0)
     if not sel.any():
         return 0.0
-    hand = probs[..., [PART_INDEX[p] for p in ("palm", "thumb", "fingers")]].sum(-1)
-    return float(hand[sel].mean())
+    return float(hand_probability(probs)[sel].mean())
 
 
 def _rotation_from_pairs(a1, a2, b1, b2) -> np.ndarray:
