@@ -33,7 +33,6 @@ palm green, thumb magenta, fingers cyan; white-ringed dots the centres).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
 from pathlib import Path
@@ -46,6 +45,7 @@ import numpy as np  # noqa: E402
 
 from smd_handcap.depth.camera import Intrinsics  # noqa: E402
 from smd_handcap.depth.parts import PARTS, PartClassifier, hand_probability, part_centres, thumb_side  # noqa: E402
+from smd_handcap.eval import other_world  # noqa: E402
 from smd_handcap.eval.splits import split_specs  # noqa: E402
 from smd_handcap.io.take import Take  # noqa: E402
 from smd_handcap.model import dofs  # noqa: E402
@@ -269,7 +269,7 @@ def real_separation(clf, log=print) -> dict:
     log(f"{'take':17s} {'frames':>6s} {'in':>6s} {'out':>6s} {'auc':>6s}   (per frame: in / out)")
     got = {}
     for folder in sorted(p for p in REAL.iterdir() if p.is_dir()):
-        boxes = json.loads((folder / "hand_boxes_by_eye.json").read_text())["boxes"]
+        boxes = other_world.hand_boxes(folder)
         take = Take.open(folder)
         ins, outs, frames = [], [], []
         for i, (u0, v0, u1, v1) in enumerate(boxes):

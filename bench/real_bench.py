@@ -165,7 +165,7 @@ def real_table(starts=(False, True), frames: int | None = None):
     print("  (off: frames whose palm lies outside the box drawn around the hand, hand_boxes_by_eye.json)")
     for path in takes:
         eye = np.array(json.loads((path / "start_pose_by_eye.json").read_text())["keypoints"])
-        boxes = json.loads((path / "hand_boxes_by_eye.json").read_text())["boxes"]
+        boxes = other_world.hand_boxes(path)
         for start in starts:
             take, results = solve(path, "right", eye if start else None)
             if frames:

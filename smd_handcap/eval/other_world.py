@@ -6,14 +6,17 @@
   `radius` of the segments of a skeleton (21 keypoints, e.g. placed by eye), palm included;
 - `by_eye`: a tracked frame's thumb tip and fingertips against keypoints placed by eye, and
   whether its thumb sits on the little finger's side (mirrored);
-- `off_the_hand`: whether a tracked frame's palm lies outside a box drawn around the hand
-  (real frames: a hand fitted to the head, the body or a forearm's end);
+- `hand_boxes`, `off_the_hand`: a real take's boxes drawn around the hand, and whether a
+  tracked frame's palm lies outside its box (a hand fitted to the head, the body or a forearm's end);
 - `summarise`: a take's row: mean keypoint error, frames with the worst keypoint < 20 mm,
   the keypoint most often the worst, frames lost, ms/frame median and p95, mean residual,
   mean explained share.
 All distances in metres inside, millimetres in the returned summaries.
 """
 from __future__ import annotations
+
+import json
+from pathlib import Path
 
 import numpy as np
 
@@ -70,6 +73,12 @@ def by_eye(keypoints: np.ndarray, eye: np.ndarray) -> dict:
     mirrored = bool(np.linalg.norm(keypoints[THUMB_TIP] - eye[LITTLE_TIP])
                     < np.linalg.norm(keypoints[THUMB_TIP] - eye[THUMB_TIP]))
     return {"thumb_mm": thumb, "tips_mm": tips, "mirrored": mirrored}
+
+
+def hand_boxes(take_dir) -> list:
+    """A real take's boxes around the hand, one (u0, v0, u1, v1) px per frame of the full
+    frame (its `hand_boxes_by_eye.json`, drawn and checked by eye)."""
+    return json.loads((Path(take_dir) / "hand_boxes_by_eye.json").read_text())["boxes"]
 
 
 def off_the_hand(keypoints: np.ndarray, box, intr: Intrinsics) -> bool:

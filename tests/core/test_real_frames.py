@@ -45,9 +45,9 @@ def test_every_real_frame_is_tracked_on_the_hand(name, tmp_path):
     import subprocess
     import sys
 
-    from smd_handcap.eval.other_world import off_the_hand
+    from smd_handcap.eval.other_world import hand_boxes, off_the_hand
     take = Take.open(REAL / name)
-    boxes = json.loads((take.root / "hand_boxes_by_eye.json").read_text())["boxes"]
+    boxes = hand_boxes(take.root)
     out = tmp_path / "result.npz"
     run = subprocess.run([sys.executable, "-m", "smd_handcap", "track", str(take.root), "--out", str(out),
                           "--quiet"], cwd=REAL.parents[3], capture_output=True, text=True, timeout=600)
@@ -62,10 +62,10 @@ def test_every_real_frame_is_tracked_on_the_hand(name, tmp_path):
 def test_off_the_hand_tells_a_head_from_the_hand():
     """The palm's centre inside the box is on the hand; the same hand moved 20 cm up (where
     the head is on take 230536, frame 3) is off it; a lost frame is not."""
-    from smd_handcap.eval.other_world import off_the_hand
+    from smd_handcap.eval.other_world import hand_boxes, off_the_hand
     take = Take.open(REAL / "sr305_s0_230536")
     eye = np.array(json.loads((take.root / "start_pose_by_eye.json").read_text())["keypoints"])
-    box = json.loads((take.root / "hand_boxes_by_eye.json").read_text())["boxes"][0]
+    box = hand_boxes(take.root)[0]
     assert not off_the_hand(eye, box, take.intrinsics)
     assert off_the_hand(eye + [0.0, -0.2, 0.0], box, take.intrinsics)
     assert not off_the_hand(np.full((21, 3), np.nan), box, take.intrinsics)
