@@ -302,12 +302,15 @@ def estimate_from_parts(depth, intr, hand_length, probs, region) -> BlobEstimate
     return BlobEstimate(mask=mask, centre=centre, normal=normal, up=up, region=region)
 
 
+PARTS_STRIDE = 2     # the part classifier looks at every k-th pixel's row and column (the smoothing fills in)
+
+
 def part_probs(depth: np.ndarray, intr: Intrinsics, clf: PartClassifier | None = None) -> np.ndarray:
     """(H,W,P) the part classifier's probabilities (depth/parts.py; `clf`, default the shipped
-    one) over the surface the hand may be on (`nearest_blob` DEEP_BLOB deep), every other
-    pixel (the smoothing fills in)."""
+    one) over the surface the hand may be on (`nearest_blob` DEEP_BLOB deep), on the
+    PARTS_STRIDE grid."""
     blob = nearest_blob(depth, DEEP_BLOB)
-    return (clf or PartClassifier.load()).predict(depth, intr, blob, stride=2)[1]
+    return (clf or PartClassifier.load()).predict(depth, intr, blob, stride=PARTS_STRIDE)[1]
 
 
 def classify_more(depth: np.ndarray, intr: Intrinsics, probs: np.ndarray, mask: np.ndarray) -> None:
@@ -315,9 +318,9 @@ def classify_more(depth: np.ndarray, intr: Intrinsics, probs: np.ndarray, mask: 
     has none for (its grid's): a place off the nearest surface (the hand beside a box that is
     nearer the camera) would otherwise have no share to be judged by."""
     todo = mask & (probs.max(-1) <= 0) & (depth > 0)
-    if not todo[::2, ::2].any():
+    if not todo[::PARTS_STRIDE, ::PARTS_STRIDE].any():
         return
-    more = PartClassifier.load().predict(depth, intr, todo, stride=2)[1]
+    more = PartClassifier.load().predict(depth, intr, todo, stride=PARTS_STRIDE)[1]
     new = more.max(-1) > 0
     probs[new] = more[new]
 
