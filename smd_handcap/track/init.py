@@ -33,6 +33,7 @@ class BlobEstimate:
     up: np.ndarray          # (3,) unit wrist -> fingers direction in the palm plane
     candidates: tuple = ()  # further palm-centre guesses (3,) along the hand's axis
     region: np.ndarray | None = None   # (H,W) bool the region it was made on (hand and arm)
+    arm_guessed: bool = False   # no arm in view: the wrist end was a guess (the lower end)
 
 
 def nearest_blob(depth: np.ndarray, depth_range: float = 0.35) -> np.ndarray:
@@ -181,11 +182,19 @@ def estimates(depth: np.ndarray, intr: Intrinsics, hand_length: float, most: int
         est = estimate_from_region(depth, intr, hand_length, region, cut)
         if est is not None:
             yield est
+        if est is not None and est.arm_guessed:
+            # a whole arm in the nearest surface, its elbow towards the camera (a real
+            # take: no cut, no image border), has its hand at either end
+            other = estimate_from_region(depth, intr, hand_length, region, cut, wrist_low=False)
+            if other is not None and np.count_nonzero(other.mask & ~est.mask) >= 0.25 * other.mask.sum():
+                yield other
 
 
-def estimate_from_region(depth, intr, hand_length, blob, cut) -> BlobEstimate | None:
+def estimate_from_region(depth, intr, hand_length, blob, cut, wrist_low: bool = True) -> BlobEstimate | None:
     """The palm of a hand whose region (with some forearm) is `blob (H,W) bool`, `cut` where
-    it was cut from more surface (the arm's way to the body)."""
+    it was cut from more surface (the arm's way to the body). With no cut and no image
+    border in it, the wrist is taken at the lower end in the image (`wrist_low`), else at the
+    upper end."""
     ys, xs, pts = _back_projected(depth, intr, blob)
     if len(ys) < 50:
         return None
@@ -201,7 +210,8 @@ def estimate_from_region(depth, intr, hand_length, blob, cut) -> BlobEstimate | 
     elif border.any():
         arm_side = np.sign(np.mean(s[border])) or 1.0
     else:  # no arm in view: assume the wrist is the lower end in the image
-        arm_side = 1.0 if (np.polyfit(s, ys, 1)[0] > 0) else -1.0
+        arm_side = 1.0 if (np.polyfit(s, ys, 1)[0] > 0) == wrist_low else -1.0
+    guessed = far.sum() < 10 and not border.any()
     up = -arm_side * axis
     tip = (pts @ up).max()
     keep = pts @ up >= tip - 1.05 * hand_length
@@ -236,7 +246,7 @@ def estimate_from_region(depth, intr, hand_length, blob, cut) -> BlobEstimate | 
     if up is None:                      # (the hand's axis square to its palm: no direction)
         return None
     return BlobEstimate(mask=mask, centre=centre, normal=normal, up=up, candidates=tuple(candidates),
-                        region=blob)
+                        region=blob, arm_guessed=guessed)
 
 
 def _back_projected(depth, intr, mask):

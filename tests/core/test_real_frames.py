@@ -71,6 +71,31 @@ def test_off_the_hand_tells_a_head_from_the_hand():
     assert not off_the_hand(np.full((21, 3), np.nan), box, take.intrinsics)
 
 
+def test_an_arm_with_its_elbow_nearest_has_its_hand_end_searched_too():
+    """Take 230536, frame 5: the whole arm is the nearest surface, its elbow towards the
+    camera, and it neither reaches the image border nor joins more surface, so which end is
+    the wrist is a guess (the lower end in the image: here the hand's). The other end is a
+    place too: the first place is on the elbow, a later one on the hand, and a search from
+    the depth alone ends on the hand (it ended on the elbow before)."""
+    from smd_handcap.eval.other_world import hand_boxes, off_the_hand
+    from smd_handcap.track import init
+    take = Take.open(REAL / "sr305_s0_230536")
+    box = hand_boxes(take.root)[5]
+    tracker = Tracker(default_hand(), take.intrinsics)
+    k = tracker.stride
+    depth = tracker._without_planes(np.ascontiguousarray(take.read(5)[::k, ::k]))
+
+    def in_box(point):
+        u, v = take.intrinsics.project(point[None])[0]
+        return box[0] <= u <= box[2] and box[1] <= v <= box[3]
+
+    places = list(init.estimates(depth, tracker.intr, tracker.hand_length, tracker.settings.init.regions))
+    assert places[0].arm_guessed and not in_box(places[0].centre)
+    assert any(in_box(est.centre) for est in places[1:]), [est.centre for est in places]
+    r = tracker.track(take.read(5))
+    assert not r.lost and not off_the_hand(r.keypoints, box, take.intrinsics)
+
+
 def test_the_take_s_fit_level_sets_its_gates():
     """Gates are the absolute thresholds until enough frames fit, then follow the take's own level
     (the median rms of its fitting frames, capped): a real hand that fits a few mm worse than
