@@ -17,7 +17,8 @@ hand of the take's side as the model.
 - Real frames: tests/assets/realdata/sr305 (two RealSense SR305 takes, MIT, no ground
   truth): frames lost, the share of frame 0's hand pixels (within 18 mm of the by-eye
   skeleton) the tracked model explains, residual, ms/frame, frame 0's thumb tip and
-  fingertips against the by-eye pose, mirrored or not.
+  fingertips against the by-eye pose, mirrored or not; then (full run) the same takes with
+  seeds 1-4, how often frame 0 is wrong and how many frames are off the hand.
 - Sensor ablation (full run): the built-in hand in the plain scene with each artefact alone.
 - Speed (full run): per-frame ms on 60-frame tuning takes, calibration on and off.
 
@@ -54,6 +55,7 @@ from smd_handcap.synth.scene_takes import EVAL_TAKES_VERSION, make_hand, write_e
 from smd_handcap.synth.scenes import SCENES  # noqa: E402
 from smd_handcap.synth.sensor import SensorModel  # noqa: E402
 from smd_handcap.track.session import track_take_both_ways  # noqa: E402
+from smd_handcap.track.settings import TrackerSettings  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 ROOT = REPO / "build" / "eval_bench"
@@ -70,10 +72,10 @@ def eval_take(spec: TakeSpec, sensor: RealSensorModel | None = None, tag: str = 
     return path
 
 
-def solve(path: Path, side: str, start: np.ndarray | None):
-    """Both ways, the tracker's defaults; `start` (21,3) m on frame 0 or None."""
+def solve(path: Path, side: str, start: np.ndarray | None, settings: TrackerSettings | None = None):
+    """Both ways, the tracker's defaults (or `settings`); `start` (21,3) m on frame 0 or None."""
     take = Take.open(path)
-    return take, track_take_both_ways(take, default_hand(side), None, init_keypoints=start)
+    return take, track_take_both_ways(take, default_hand(side), settings, init_keypoints=start)
 
 
 def synthetic_row(path: Path, start: bool, overlay_frames=(0, -1), tag: str = "") -> dict:
@@ -191,6 +193,43 @@ def real_table(starts=(False, True), frames: int | None = None):
                   f"{m['scale']:5.2f}", flush=True)
 
 
+REAL_SEEDS = (1, 2, 3, 4)
+
+
+def real_seeds_table(seeds=REAL_SEEDS, starts=(False, True)):
+    """The real takes again with other seeds (the sample sets of every solve): seed 0's row
+    alone is one draw of a search that can go either way on a real frame."""
+    takes = sorted(p for p in REAL.iterdir() if (p / "start_pose_by_eye.json").exists())
+    print(f"\nReal takes, seeds {', '.join(map(str, seeds))} (the table above is seed 0): frame 0 wrong "
+          f"(mirrored, or thumb tip > {WRONG_THUMB_MM:.0f} mm or fingertips > {WRONG_TIPS_MM:.0f} mm from the "
+          "pose by eye), frames off the hand, lost; thumb0 and tips0 the median over the seeds")
+    print(f"{'take':18s} {'start':5s} {'runs':>4s} {'wrong0':>6s} {'mirr0':>5s} {'off':>7s} {'lost':>7s} "
+          f"{'thumb0':>6s} {'tips0':>6s} {'ms med':>6s}")
+    for path in takes:
+        eye = np.array(json.loads((path / "start_pose_by_eye.json").read_text())["keypoints"])
+        boxes = other_world.hand_boxes(path)
+        for start in starts:
+            wrong = mirrored = off = lost = frames = 0
+            thumb, tips, ms = [], [], []
+            for seed in seeds:
+                take, results = solve(path, "right", eye if start else None, TrackerSettings(seed=seed))
+                e = other_world.by_eye(results[0].keypoints, eye)
+                wrong += bool(e["mirrored"] or e["thumb_mm"] > WRONG_THUMB_MM or e["tips_mm"] > WRONG_TIPS_MM)
+                mirrored += bool(e["mirrored"])
+                off += sum(other_world.off_the_hand(r.keypoints, b, take.intrinsics) for r, b in zip(results, boxes))
+                lost += sum(r.lost for r in results)
+                frames += len(results)
+                thumb.append(e["thumb_mm"])
+                tips.append(e["tips_mm"])
+                ms += [r.seconds * 1000 for r in results]
+            print(f"{path.name:18s} {'yes' if start else 'no':5s} {len(seeds):4d} {wrong:6d} {mirrored:5d} "
+                  f"{f'{off}/{frames}':>7s} {f'{lost}/{frames}':>7s} {np.nanmedian(thumb):6.0f} "
+                  f"{np.nanmedian(tips):6.0f} {np.median(ms):6.0f}", flush=True)
+
+
+WRONG_THUMB_MM, WRONG_TIPS_MM = 60.0, 30.0   # frame 0 that far from the pose by eye is another pose,
+                                              #   not a by-eye error (±5 px, 2-3 cm)
+
 ABLATION = {
     "none (sensor.py's model)": {},
     "flying pixels": dict(flying_prob=0.3),
@@ -225,7 +264,6 @@ def speed_table(frames: int = 60):
     defaults against calibration off (`size_frames`, `digit_frames`, `shape_frames` 0: the
     hand's size and shape as given), so the ratio in one run says what calibration costs;
     the share of frames over SLOW_MS and the slowest frames say where the p95 goes."""
-    from smd_handcap.track.settings import TrackerSettings
     specs = [s for s in split_specs("tuning", frames) if s.scene in SPEED_SCENES]
     off = TrackerSettings().changed(calibration__size_frames=0, calibration__digit_frames=0,
                                     calibration__shape_frames=0)
@@ -266,6 +304,8 @@ def main(argv=None):
         split_table(split, frames, scenes)
     if not args.no_real:
         real_table()
+        if not args.quick:
+            real_seeds_table()
     if not args.quick:
         ablation(6)
         if args.speed_frames:
