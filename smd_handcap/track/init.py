@@ -84,6 +84,8 @@ def _grown(depth, intr, hand_length, blob):
     return near, continued(depth, near, blob), reached, cut
 
 
+REST_DEPTH = 0.15    # m: a surface not reached from the first this far behind it is the body, a head
+                     #   or a wall, not a hand (boxes and sleeves in front of the hand are a few cm)
 OPEN_SHARE = 0.3     # a region past a join whose outline goes on into more surface over this
                      #   share is a patch of a larger one (a body), not a hand
 DEEP_BLOB = 0.7      # m: the depth range of the surface whose far ends are looked at
@@ -109,7 +111,8 @@ def hand_regions(depth: np.ndarray, intr: Intrinsics, hand_length: float, most: 
     `hand_region`'s; then, where the surface goes on past it, the far end beyond each join
     with a hand's reach back from there (an arm nearest the camera: the hand is at its far
     end, not at its nearest points), the most hand-sized first; then the nearest surfaces
-    not reached from the first (a sleeve, a box or a second hand in front of the hand).
+    not reached from the first (a sleeve, a box or a second hand in front of the hand), none
+    more than REST_DEPTH behind it.
     Each candidate is a hand-sized area (MIN_AREA, MAX_AREA), at least a quarter of it new."""
     seen = []
 
@@ -160,12 +163,15 @@ def hand_regions(depth: np.ndarray, intr: Intrinsics, hand_length: float, most: 
                 yield end, join
     rest = depth.copy()
     rest[reached] = 0
+    first_depth = float(np.median(depth[region])) if region.any() else np.inf
     for _ in range(4):                       # (each look a geodesic walk: a few at most)
         if len(seen) >= most or not np.any(rest > 0):
             break
         blob2 = nearest_blob(rest)
         region2, cut2, reached2, _ = _grown(rest, intr, hand_length, blob2)
         rest[reached2] = 0
+        if region2.any() and np.median(depth[region2]) > first_depth + REST_DEPTH:
+            break                            # (the next are deeper still)
         if fresh(region2):
             yield region2, cut2
 

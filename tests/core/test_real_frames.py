@@ -96,6 +96,29 @@ def test_an_arm_with_its_elbow_nearest_has_its_hand_end_searched_too():
     assert not r.lost and not off_the_hand(r.keypoints, box, take.intrinsics)
 
 
+def test_a_head_far_behind_the_hand_is_no_place_for_it():
+    """Take 230536, frame 3: the open hand is the nearest surface, the head a surface of its
+    own 25 cm behind it. The part classifier calls the head more hand (0.62) than the real
+    hand (0.50), and a closed hand fits the head as well as the open one fits the hand: the
+    head was a place and the search ended there on half the seeds. A surface not reached from
+    the first that lies more than `init.REST_DEPTH` behind it is not offered: every place is
+    on the hand, and a search from the depth alone ends there."""
+    from smd_handcap.eval.other_world import hand_boxes, off_the_hand
+    from smd_handcap.track import init
+    from smd_handcap.track.settings import TrackerSettings
+    take = Take.open(REAL / "sr305_s0_230536")
+    box = hand_boxes(take.root)[3]
+    tracker = Tracker(default_hand(), take.intrinsics)
+    k = tracker.stride
+    depth = tracker._without_planes(np.ascontiguousarray(take.read(3)[::k, ::k]))
+    places = list(init.estimates(depth, tracker.intr, tracker.hand_length, tracker.settings.init.regions))
+    uv = take.intrinsics.project(np.array([est.centre for est in places]))
+    assert np.all((uv >= box[:2]) & (uv <= box[2:])), uv
+    for seed in range(3):
+        r = Tracker(default_hand(), take.intrinsics, TrackerSettings(seed=seed)).track(take.read(3))
+        assert not r.lost and not off_the_hand(r.keypoints, box, take.intrinsics), seed
+
+
 def test_the_take_s_fit_level_sets_its_gates():
     """Gates are the absolute thresholds until enough frames fit, then follow the take's own level
     (the median rms of its fitting frames, capped): a real hand that fits a few mm worse than
