@@ -111,7 +111,8 @@ class TakeSolve:
         k = len(self.frames) - 1 - len(self.behind)
         i = self.frames[k]
         self.behind.append(self.backward.track(*self._read(i)))
-        self.results[k] = two_pass.combine(self.ahead[k], self.behind[-1], self.tracker)
+        started = i == self._init_frame and any(x is not None for x in self._start)
+        self.results[k] = two_pass.combine(self.ahead[k], self.behind[-1], self.tracker, keep_forward=started)
         return Step(i, "backward", self.results[k])
 
     def run(self, progress=None, should_stop=None) -> list[FrameResult]:

@@ -63,12 +63,16 @@ def backward_tracker(forward: Tracker, ahead: list[FrameResult], intrinsics) -> 
     return backward
 
 
-def combine(f: FrameResult, b: FrameResult, tracker: Tracker) -> FrameResult:
+def combine(f: FrameResult, b: FrameResult, tracker: Tracker, keep_forward: bool = False) -> FrameResult:
     """One frame's forward and backward results as one: the mean pose, unless one pass fits
     clearly worse (`CLEARLY_WORSE`) or lost the frame, which then gives way to the other
     (a pass stuck in a wrong pose would drag the mean halfway there); keypoints from
-    `tracker`'s calibrated hand at that pose."""
-    if f.lost or b.lost:
+    `tracker`'s calibrated hand at that pose. `keep_forward` (the frame a start pose was
+    given on): the forward pose unless it was lost (the backward pass reaches that frame
+    from another, and on frames far apart can arrive anywhere)."""
+    if keep_forward and not f.lost:
+        p = f.params
+    elif f.lost or b.lost:
         p = (b if f.lost and not b.lost else f).params
     elif f.residual_mm > CLEARLY_WORSE * b.residual_mm:
         p = b.params

@@ -82,6 +82,29 @@ def test_a_lost_pass_gives_way(take):
     for f, b in ((good, worse), (worse, good)):                    # clearly worse gives way
         np.testing.assert_array_equal(combine(f, b, tracker).params, good.params)
 
+    # the frame a start pose was given on keeps the forward pose, whatever the backward fit
+    far = replace(other, residual_mm=0.5)
+    np.testing.assert_array_equal(combine(good, far, tracker, keep_forward=True).params, good.params)
+    np.testing.assert_array_equal(combine(bad, good, tracker, keep_forward=True).params, good.params)
+
+
+def test_the_start_frame_keeps_the_start_pose_s_fit():
+    """Real take 230536 from the pose placed by eye, seed 1: its frames are 2 s apart, the
+    backward pass reaches frame 0 from frame 1 and fits it as another pose (fingertips
+    ~10 cm from the by-eye pose, at a residual like the forward pass's); averaged with it,
+    frame 0 left the start. Kept: frame 0 is the forward pass's, near the start."""
+    import json
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1] / "assets" / "realdata" / "sr305" / "sr305_s0_230536"
+    real = Take.open(root)
+    eye = np.array(json.loads((root / "start_pose_by_eye.json").read_text())["keypoints"])
+    solve = TakeSolve(real, default_hand(), TrackerSettings(seed=1), init_keypoints=eye)
+    res = solve.run()
+    np.testing.assert_array_equal(res[0].params, solve.ahead[0].params)
+    tips = [8, 12, 16, 20]
+    assert np.linalg.norm(res[0].keypoints[tips] - eye[tips], axis=1).mean() < 0.035
+    assert np.linalg.norm(solve.tracker.keypoints(solve.behind[-1].params)[tips] - eye[tips], axis=1).mean() > 0.05
+
 
 SETTINGS = TrackerSettings().changed(solve__iterations=10, calibration__size_frames=0)
 
