@@ -184,13 +184,14 @@ def estimate_from_blob(depth: np.ndarray, intr: Intrinsics, hand_length: float) 
 def estimates(depth: np.ndarray, intr: Intrinsics, hand_length: float, most: int = 3):
     """Yields a `BlobEstimate` on each of `hand_regions`, the likeliest first (each made
     only when asked for: the search stops at the first that fits)."""
-    for region, cut in hand_regions(depth, intr, hand_length, most):
+    for k, (region, cut) in enumerate(hand_regions(depth, intr, hand_length, most)):
         est = estimate_from_region(depth, intr, hand_length, region, cut)
         if est is not None:
             yield est
-        if est is not None and est.arm_guessed:
-            # a whole arm in the nearest surface, its elbow towards the camera (a real
-            # take: no cut, no image border), has its hand at either end
+        if k == 0 and est is not None and est.arm_guessed:
+            # a whole arm as the nearest surface, its elbow towards the camera (a real
+            # take: no cut, no image border), has its hand at either end (not so a further
+            # place's region: a forearm's end there fits a hand as well as the hand does)
             other = estimate_from_region(depth, intr, hand_length, region, cut, wrist_low=False)
             if other is not None and np.count_nonzero(other.mask & ~est.mask) >= 0.25 * other.mask.sum():
                 yield other
