@@ -194,6 +194,8 @@ def real_table(starts=(False, True), frames: int | None = None):
 
 
 REAL_SEEDS = (1, 2, 3, 4)
+WRONG_THUMB_MM, WRONG_TIPS_MM = 60.0, 30.0   # frame 0 that far from the pose by eye is another pose,
+                                              #   not a by-eye error (±5 px, 2-3 cm)
 
 
 def real_seeds_table(seeds=REAL_SEEDS, starts=(False, True)):
@@ -226,9 +228,6 @@ def real_seeds_table(seeds=REAL_SEEDS, starts=(False, True)):
                   f"{f'{off}/{frames}':>7s} {f'{lost}/{frames}':>7s} {np.nanmedian(thumb):6.0f} "
                   f"{np.nanmedian(tips):6.0f} {np.median(ms):6.0f}", flush=True)
 
-
-WRONG_THUMB_MM, WRONG_TIPS_MM = 60.0, 30.0   # frame 0 that far from the pose by eye is another pose,
-                                              #   not a by-eye error (±5 px, 2-3 cm)
 
 ABLATION = {
     "none (sensor.py's model)": {},
