@@ -37,10 +37,6 @@ PARTS = ("other", "forearm", "palm", "thumb", "fingers")
 PART_INDEX = {p: i for i, p in enumerate(PARTS)}
 HAND_PARTS = [PART_INDEX[p] for p in ("palm", "thumb", "fingers")]   # the parts that are hand
 
-
-def hand_probability(probs: np.ndarray) -> np.ndarray:
-    """(...) the probability of palm, thumb or fingers from part probabilities (..., P)."""
-    return probs[..., HAND_PARTS].sum(-1)
 BACKGROUND_M = 100.0     # what a probe off the image or on an invalid pixel reads
 CLIP_M = 0.3             # m: differences beyond are clipped (the far wall and the void alike)
 DEFAULT_PATH = Path(__file__).resolve().parents[1] / "data" / "parts_forest.npz"
@@ -52,6 +48,11 @@ MIN_AREA_M2 = 1.5e-4     # a part with less probability-weighted visible area (1
 MIN_PROB = 0.3           # pixels below this probability of a part do not vote for its centre
 SMOOTH_M = 0.01         # m: predict averages the probabilities over about this square (speckle out)
 FILL_PX = 1              # a hole pixel reads the nearest valid depth within this many px (sensor dropout)
+
+
+def hand_probability(probs: np.ndarray) -> np.ndarray:
+    """(...) the probability of palm, thumb or fingers from part probabilities (..., P)."""
+    return probs[..., HAND_PARTS].sum(-1)
 
 
 def random_offsets(n: int, rng: np.random.Generator, reach_m: float = 0.15, unary: float = 0.5) -> np.ndarray:

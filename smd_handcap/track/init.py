@@ -212,13 +212,14 @@ def estimate_from_region(depth, intr, hand_length, blob, cut, wrist_low: bool = 
     h, w = depth.shape
     far = cut[ys, xs]                   # where the region was cut from the body: the arm
     border = (xs <= 1) | (ys <= 1) | (xs >= w - 2) | (ys >= h - 2)
+    guessed = False
     if far.sum() >= 10:
         arm_side = np.sign(np.mean(s[far])) or 1.0
     elif border.any():
         arm_side = np.sign(np.mean(s[border])) or 1.0
     else:  # no arm in view: assume the wrist is the lower end in the image
         arm_side = 1.0 if (np.polyfit(s, ys, 1)[0] > 0) == wrist_low else -1.0
-    guessed = far.sum() < 10 and not border.any()
+        guessed = True
     up = -arm_side * axis
     tip = (pts @ up).max()
     keep = pts @ up >= tip - 1.05 * hand_length
@@ -347,7 +348,7 @@ def hand_share(probs: np.ndarray, mask: np.ndarray) -> float:
     sel = mask & (probs.max(-1) > 0)
     if not sel.any():
         return 0.0
-    return float(hand_probability(probs)[sel].mean())
+    return float(hand_probability(probs[sel]).mean())
 
 
 def _rotation_from_pairs(a1, a2, b1, b2) -> np.ndarray:

@@ -78,6 +78,10 @@ class TakeSolve:
         """Take indices of `results` (in frame order)."""
         return self.frames[:len(self.results)]
 
+    def _started_on(self, i: int) -> bool:
+        """Whether take frame i is the one a start pose was given on."""
+        return i == self._init_frame and any(x is not None for x in self._start)
+
     def _read(self, i: int):
         """(depth (H,W) m or None, error or None) of take frame i: going forward from the
         take's stream (which reads a few frames ahead), going back one at a time."""
@@ -99,8 +103,8 @@ class TakeSolve:
             raise StopIteration("every frame is solved")
         if len(self.ahead) < len(self.frames):
             i = self.frames[len(self.ahead)]
-            params, keypoints = self._start
-            if i == self._init_frame and (params is not None or keypoints is not None):
+            if self._started_on(i):
+                params, keypoints = self._start
                 self.tracker.start(init_params=params, init_keypoints=keypoints)
             result = self.tracker.track(*self._read(i))
             self.ahead.append(result)
@@ -111,8 +115,8 @@ class TakeSolve:
         k = len(self.frames) - 1 - len(self.behind)
         i = self.frames[k]
         self.behind.append(self.backward.track(*self._read(i)))
-        started = i == self._init_frame and any(x is not None for x in self._start)
-        self.results[k] = two_pass.combine(self.ahead[k], self.behind[-1], self.tracker, keep_forward=started)
+        self.results[k] = two_pass.combine(self.ahead[k], self.behind[-1], self.tracker,
+                                           keep_forward=self._started_on(i))
         return Step(i, "backward", self.results[k])
 
     def run(self, progress=None, should_stop=None) -> list[FrameResult]:

@@ -71,6 +71,13 @@ def test_off_the_hand_tells_a_head_from_the_hand():
     assert not off_the_hand(np.full((21, 3), np.nan), box, take.intrinsics)
 
 
+def _as_searched(tracker, depth):
+    """A frame as `Tracker.track` hands it to the search: at the tracker's stride, supporting
+    planes removed."""
+    k = tracker.stride
+    return tracker._without_planes(np.ascontiguousarray(depth[::k, ::k]))
+
+
 def test_an_arm_with_its_elbow_nearest_has_its_hand_end_searched_too():
     """Take 230536, frame 5: the whole arm is the nearest surface, its elbow towards the
     camera, and it neither reaches the image border nor joins more surface, so which end is
@@ -82,8 +89,7 @@ def test_an_arm_with_its_elbow_nearest_has_its_hand_end_searched_too():
     take = Take.open(REAL / "sr305_s0_230536")
     box = hand_boxes(take.root)[5]
     tracker = Tracker(default_hand(), take.intrinsics)
-    k = tracker.stride
-    depth = tracker._without_planes(np.ascontiguousarray(take.read(5)[::k, ::k]))
+    depth = _as_searched(tracker, take.read(5))
 
     def in_box(point):
         u, v = take.intrinsics.project(point[None])[0]
@@ -109,8 +115,7 @@ def test_a_head_far_behind_the_hand_is_no_place_for_it():
     take = Take.open(REAL / "sr305_s0_230536")
     box = hand_boxes(take.root)[3]
     tracker = Tracker(default_hand(), take.intrinsics)
-    k = tracker.stride
-    depth = tracker._without_planes(np.ascontiguousarray(take.read(3)[::k, ::k]))
+    depth = _as_searched(tracker, take.read(3))
     places = list(init.estimates(depth, tracker.intr, tracker.hand_length, tracker.settings.init.regions))
     uv = take.intrinsics.project(np.array([est.centre for est in places]))
     assert np.all((uv >= box[:2]) & (uv <= box[2:])), uv
