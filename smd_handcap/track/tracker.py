@@ -99,9 +99,10 @@ class Tracker:
 
     # -- public ----------------------------------------------------------------------------
     def start(self, init_params: np.ndarray | None = None, init_keypoints: np.ndarray | None = None,
-              scale: float | None = None) -> None:
+              scale: float | None = None) -> np.ndarray | None:
         """Start from a known pose (params, or 21 keypoints in camera space, m) instead of
-        finding the hand automatically on the first frame."""
+        finding the hand automatically on the first frame; returns the pose (26,) the next
+        frame is solved from (the keypoints' fit), or None."""
         if init_keypoints is not None:
             kp = np.asarray(init_keypoints, float)
             if kp.shape != (21, 3) or not np.all(np.isfinite(kp)):
@@ -117,17 +118,15 @@ class Tracker:
         self._start = None if init_params is None else dofs.constrain(np.asarray(init_params, float))
         if self._start is not None:           # the given pose replaces whatever was tracked
             self.params = self.previous = None
+        return None if self._start is None else self._start.copy()
 
     def track(self, depth: np.ndarray | None, error: str | None = None) -> FrameResult:
         """Track one frame (`depth (H,W)` m, 0 = no data; None for an unreadable frame)."""
         t0 = time.perf_counter()
         self.frame += 1
         self._moved = np.zeros(3)         # the wrist moved by a size change (_calibrate)
-        if depth is not None and self.stride > 1:
-            # a copy, not a strided view: every per-frame map is then made from contiguous rows
-            depth = np.ascontiguousarray(depth[::self.stride, ::self.stride])
-        if depth is not None and self.settings.segment.plane_share > 0 and np.any(depth > 0):
-            depth = self._without_planes(depth)
+        if depth is not None:
+            depth = self.working_depth(depth)
         if depth is None or not np.any(depth > 0):
             return self._lost(t0, error or "no depth in frame")
         if self.params is None:
@@ -175,6 +174,36 @@ class Tracker:
         return FrameResult(params=p, keypoints=keypoints, lost=bool(lost),
                            seconds=time.perf_counter() - t0, iterations=iters,
                            residual_mm=rms * 1000, scale=self.scale, error=why)
+
+    def working_depth(self, depth: np.ndarray) -> np.ndarray:
+        """(h,w) m: a frame `depth (H,W)` m as the tracker works on it: every `stride`-th
+        pixel, the large plane it shows taken out (`segment.plane_share`; one RANSAC draw)."""
+        if self.stride > 1:
+            # a copy, not a strided view: every per-frame map is then made from contiguous rows
+            depth = np.ascontiguousarray(depth[::self.stride, ::self.stride])
+        if self.settings.segment.plane_share > 0 and np.any(depth > 0):
+            depth = self._without_planes(depth)
+        return depth
+
+    def pose_score(self, depth: np.ndarray, p: np.ndarray):
+        """(score, FitReport) of pose p on `depth` (a `working_depth`) as the search compares
+        its places: segmented around p, the fit's badness over the share of those pixels the
+        part classifier calls hand (lower is likelier); (inf, None) if p segments nothing."""
+        obs, _, _ = self._segment(depth, p)
+        if obs is None:
+            return np.inf, None
+        problem = self._problem(obs)
+        return self._place_score(depth, p, problem), problem.fit_report(p)
+
+    def use_hand(self, scale: float, shape: Shape, digit_scale: dict) -> None:
+        """Track a hand of known proportions: size, palm shape and digit lengths set, none of
+        them calibrated (`calibration` frames 0)."""
+        self.settings = self.settings.changed(calibration__size_frames=0, calibration__digit_frames=0,
+                                              calibration__shape_frames=0)
+        self.scale = float(scale)
+        self._scale_estimates = [self.scale]
+        self.shape = shape
+        self._set_digit_scale(dict(digit_scale))
 
     def _search_again(self, depth, p, fit, why, problem):
         """A tracked frame that came out lost (the hand moved further than the prediction

@@ -1,0 +1,74 @@
+"""Whose failure is each wrong first frame: the search's or the objective's (eval/attribution.py).
+
+    .venv/bin/python -m bench.attribution_bench                  # both splits
+    .venv/bin/python -m bench.attribution_bench --splits tuning
+
+Frame 0 of every take of bench/real_bench.py's splits, from the depth alone: the searched
+pose, the true pose (the true keypoints as the built-in hand poses them) and that pose
+solved, each scored as the search compares places; first with the built-in hand's
+proportions, then with the hand's own (size, palm, digit lengths fitted to its joints).
+Columns per pose: mean keypoint error mm / score (lower is likelier the hand). Verdict:
+right (searched pose under 20 mm), search (a true pose scores better: the objective knew
+the hand, the search did not find it), objective (the wrong pose scores as well or better).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # one core, as the other benches
+
+import numpy as np  # noqa: E402
+
+from bench.real_bench import eval_take  # noqa: E402
+from smd_handcap.eval.attribution import first_frame  # noqa: E402
+from smd_handcap.eval.splits import split_specs  # noqa: E402
+from smd_handcap.io.take import Take  # noqa: E402
+from smd_handcap.model.default_hand import default_hand  # noqa: E402
+
+POSES = ("searched", "true", "true_solved")
+
+
+def cell(row: tuple) -> str:
+    error, score, _ = row
+    return f"{error:5.0f} {score * 1000:6.1f}" if np.isfinite(score) else f"{error:5.0f}    inf"
+
+
+def attribution_table(split: str, frames: int = 8) -> dict:
+    """Prints the split's table; returns {own_shape: {verdict: count}}."""
+    print(f"\nFrame 0 of the {split} split, from the depth alone: search or objective "
+          f"(error mm / score x 1000 of the searched, true and true-solved poses)")
+    print(f"{'take':40s} | {'built-in proportions':44s} | {'the hand own proportions':44s}")
+    print(f"{'':40s} | {'searched':>12s} {'true':>12s} {'solved':>12s} {'':5s}"
+          f" | {'searched':>12s} {'true':>12s} {'solved':>12s}")
+    counts = {False: {}, True: {}}
+    for spec in split_specs(split, frames):
+        path = eval_take(spec)
+        take, gt = Take.open(path), np.load(path / "gt.npz")
+        line = f"{spec.scene + ' ' + spec.hand + ' ' + spec.motion:40s}"
+        for own in (False, True):
+            out = first_frame(take.read(0), take.intrinsics, default_hand(spec.side), gt["keypoints"][0],
+                              own_shape=own)
+            counts[own][out["verdict"]] = counts[own].get(out["verdict"], 0) + 1
+            line += " | " + " ".join(f"{cell(out[p]):>12s}" for p in POSES) + f" {out['verdict']:9s}"
+        print(line, flush=True)
+    for own in (False, True):
+        print(f"  {'own' if own else 'built-in'} proportions: "
+              + ", ".join(f"{k} {v}" for k, v in sorted(counts[own].items())))
+    return counts
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--splits", default="tuning,report")
+    ap.add_argument("--frames", type=int, default=8, help="frames per take (the takes real_bench renders)")
+    args = ap.parse_args(argv)
+    t0 = time.time()
+    for split in args.splits.split(","):
+        attribution_table(split, args.frames)
+    print(f"\n(attribution took {time.time() - t0:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
