@@ -10,6 +10,7 @@ proportions, then with the hand's own (size, palm, digit lengths fitted to its j
 Columns per pose: mean keypoint error mm / score (lower is likelier the hand). Verdict:
 right (searched pose under 20 mm), search (a true pose scores better: the objective knew
 the hand, the search did not find it), objective (the wrong pose scores as well or better).
+Then the same verdicts over tracker seeds 0..n-1 (`--seeds`), counted per take.
 """
 from __future__ import annotations
 
@@ -26,6 +27,7 @@ from smd_handcap.eval.attribution import first_frame  # noqa: E402
 from smd_handcap.eval.splits import split_specs  # noqa: E402
 from smd_handcap.io.take import Take  # noqa: E402
 from smd_handcap.model.default_hand import default_hand  # noqa: E402
+from smd_handcap.track.settings import TrackerSettings  # noqa: E402
 
 POSES = ("searched", "true", "true_solved")
 
@@ -36,7 +38,7 @@ def cell(row: tuple) -> str:
 
 
 def attribution_table(split: str, frames: int = 8) -> dict:
-    """Prints the split's table; returns {own_shape: {verdict: count}}."""
+    """Prints the split's table (seed 0); returns {own_shape: {verdict: count}}."""
     print(f"\nFrame 0 of the {split} split, from the depth alone: search or objective "
           f"(error mm / score x 1000 of the searched, true and true-solved poses)")
     print(f"{'take':40s} | {'built-in proportions':44s} | {'the hand own proportions':44s}")
@@ -59,14 +61,39 @@ def attribution_table(split: str, frames: int = 8) -> dict:
     return counts
 
 
+def seeds_table(split: str, seeds, frames: int = 8) -> dict:
+    """Frame 0 over tracker seeds, the built-in proportions: per take how often the search
+    is right, the search's failure, the objective's; the median searched error. A search
+    change is judged on these counts (one seed's take flips on a small change)."""
+    print(f"\nFrame 0 of the {split} split over seeds {', '.join(map(str, seeds))}, the built-in "
+          f"proportions: right / search / objective, median searched error mm")
+    total = {"right": 0, "search": 0, "objective": 0}
+    for spec in split_specs(split, frames):
+        path = eval_take(spec)
+        take, gt = Take.open(path), np.load(path / "gt.npz")
+        runs = [first_frame(take.read(0), take.intrinsics, default_hand(spec.side), gt["keypoints"][0],
+                            TrackerSettings(seed=seed)) for seed in seeds]
+        got = {v: sum(r["verdict"] == v for r in runs) for v in total}
+        for v in total:
+            total[v] += got[v]
+        print(f"{spec.scene + ' ' + spec.hand + ' ' + spec.motion:40s} {got['right']:3d} {got['search']:3d} "
+              f"{got['objective']:3d}  {np.median([r['searched'][0] for r in runs]):6.1f}", flush=True)
+    print(f"  {split}: right {total['right']}, search {total['search']}, objective {total['objective']} "
+          f"of {sum(total.values())}")
+    return total
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--splits", default="tuning,report")
     ap.add_argument("--frames", type=int, default=8, help="frames per take (the takes real_bench renders)")
+    ap.add_argument("--seeds", type=int, default=4, help="tracker seeds of the seeds table (0: none)")
     args = ap.parse_args(argv)
     t0 = time.time()
     for split in args.splits.split(","):
         attribution_table(split, args.frames)
+        if args.seeds:
+            seeds_table(split, range(args.seeds), args.frames)
     print(f"\n(attribution took {time.time() - t0:.0f} s)")
 
 
