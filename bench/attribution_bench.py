@@ -9,12 +9,15 @@ solved, each scored as the search compares places; first with the built-in hand'
 proportions, then with the hand's own (size, palm, digit lengths fitted to its joints).
 Columns per pose: mean keypoint error mm / score (lower is likelier the hand). Verdict:
 right (searched pose under 20 mm), search (a true pose scores better: the objective knew
-the hand, the search did not find it), objective (the wrong pose scores as well or better).
-Then the same verdicts over tracker seeds 0..n-1 (`--seeds`), counted per take.
+the hand, the search did not find it), objective (the wrong pose scores better), tie (the
+scores within 10 % of each other).
+Then the same verdicts over tracker seeds 0..n-1 (`--seeds`), counted per take, and on the
+real takes' frame 0 with the pose placed by eye as the true one.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import time
 
@@ -22,7 +25,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # one core, as the other be
 
 import numpy as np  # noqa: E402
 
-from bench.real_bench import eval_take  # noqa: E402
+from bench.real_bench import REAL, eval_take  # noqa: E402
 from smd_handcap.eval.attribution import first_frame  # noqa: E402
 from smd_handcap.eval.splits import split_specs  # noqa: E402
 from smd_handcap.io.take import Take  # noqa: E402
@@ -30,6 +33,7 @@ from smd_handcap.model.default_hand import default_hand  # noqa: E402
 from smd_handcap.track.settings import TrackerSettings  # noqa: E402
 
 POSES = ("searched", "true", "true_solved")
+REAL_WRONG_MM = 30.0   # the real takes' truth is a pose placed by eye
 
 
 def cell(row: tuple) -> str:
@@ -63,11 +67,11 @@ def attribution_table(split: str, frames: int = 8) -> dict:
 
 def seeds_table(split: str, seeds, frames: int = 8) -> dict:
     """Frame 0 over tracker seeds, the built-in proportions: per take how often the search
-    is right, the search's failure, the objective's; the median searched error. A search
+    is right, the search's failure, the objective's, a tie; the median searched error. A search
     change is judged on these counts (one seed's take flips on a small change)."""
     print(f"\nFrame 0 of the {split} split over seeds {', '.join(map(str, seeds))}, the built-in "
-          f"proportions: right / search / objective, median searched error mm")
-    total = {"right": 0, "search": 0, "objective": 0}
+          f"proportions: right / search / objective / tie, median searched error mm")
+    total = {"right": 0, "search": 0, "objective": 0, "tie": 0}
     for spec in split_specs(split, frames):
         path = eval_take(spec)
         take, gt = Take.open(path), np.load(path / "gt.npz")
@@ -77,9 +81,30 @@ def seeds_table(split: str, seeds, frames: int = 8) -> dict:
         for v in total:
             total[v] += got[v]
         print(f"{spec.scene + ' ' + spec.hand + ' ' + spec.motion:40s} {got['right']:3d} {got['search']:3d} "
-              f"{got['objective']:3d}  {np.median([r['searched'][0] for r in runs]):6.1f}", flush=True)
-    print(f"  {split}: right {total['right']}, search {total['search']}, objective {total['objective']} "
-          f"of {sum(total.values())}")
+              f"{got['objective']:3d} {got['tie']:3d}  {np.median([r['searched'][0] for r in runs]):6.1f}", flush=True)
+    print(f"  {split}: right {total['right']}, search {total['search']}, objective {total['objective']}, "
+          f"tie {total['tie']} of {sum(total.values())}")
+    return total
+
+
+def real_table(seeds, wrong_mm: float = REAL_WRONG_MM) -> dict:
+    """The real takes' frame 0 over tracker seeds, the pose placed by eye as the true one
+    (a rough truth: wrong over `wrong_mm`, its own fit to the model is 10-15 mm off it)."""
+    print(f"\nReal takes, frame 0 over seeds {', '.join(map(str, seeds))}, the pose by eye as the "
+          f"true one (wrong over {wrong_mm:.0f} mm): right / search / objective / tie; median "
+          f"searched error, searched and by-eye-solved scores x 1000")
+    total = {"right": 0, "search": 0, "objective": 0, "tie": 0}
+    for path in sorted(p for p in REAL.iterdir() if (p / "start_pose_by_eye.json").exists()):
+        take = Take.open(path)
+        eye = np.array(json.loads((path / "start_pose_by_eye.json").read_text())["keypoints"])
+        runs = [first_frame(take.read(0), take.intrinsics, default_hand("right"), eye,
+                            TrackerSettings(seed=seed), wrong_mm=wrong_mm) for seed in seeds]
+        got = {v: sum(r["verdict"] == v for r in runs) for v in total}
+        for v in total:
+            total[v] += got[v]
+        scores = " ".join(f"{r['searched'][1] * 1000:.1f}/{r['true_solved'][1] * 1000:.1f}" for r in runs)
+        print(f"{path.name:40s} {got['right']:3d} {got['search']:3d} {got['objective']:3d} {got['tie']:3d}  "
+              f"{np.median([r['searched'][0] for r in runs]):6.1f}  {scores}", flush=True)
     return total
 
 
@@ -94,6 +119,8 @@ def main(argv=None):
         attribution_table(split, args.frames)
         if args.seeds:
             seeds_table(split, range(args.seeds), args.frames)
+    if args.seeds:
+        real_table(range(args.seeds))
     print(f"\n(attribution took {time.time() - t0:.0f} s)")
 
 

@@ -9,8 +9,9 @@ the part classifier calls hand; lower is likelier):
 If the searched pose is wrong (mean keypoint error over `WRONG_MM`) and one of the true
 poses scores better (the solved one while it is within `WRONG_MM` of the truth), the
 objective would have known the hand and the search did not find it (`search`); if the
-wrong pose scores at least as well as both, the objective itself prefers it (`objective`):
-more hypotheses cannot help, a better energy or segmentation must.
+wrong pose scores better than both, the objective itself prefers it (`objective`): more
+hypotheses cannot help, a better energy or segmentation must; scores within `TIE` of each
+other are a `tie` (the frame alone hardly tells the two apart: an ambiguity of the data).
 With `own_shape`, both trackers are given the hand's own proportions first (size, palm length
 and width, digit lengths fitted to the true keypoints, `other_world.shape_floor`): a failure
 that goes from `objective` to `search` then is the built-in hand's shape, not the scene.
@@ -26,6 +27,7 @@ from ..track.tracker import Tracker, TrackerSettings
 from .other_world import shape_floor
 
 WRONG_MM = 20.0        # a first frame whose mean keypoint error is above this is wrong
+TIE = 0.1              # scores within this share of each other: a tie (the frame hardly tells)
 
 
 def first_frame(depth: np.ndarray, intrinsics, model: HandModel, keypoints: np.ndarray,
@@ -34,7 +36,7 @@ def first_frame(depth: np.ndarray, intrinsics, model: HandModel, keypoints: np.n
     """Attribution of the first frame `depth (H,W)` m of a take whose true keypoints are
     `keypoints (21,3)` m (camera space): {pose: (error mm, score, FitReport or None)} for
     'searched', 'true' and 'true_solved', and 'verdict': 'right' (searched error under
-    `wrong_mm`), 'search' or 'objective' (module docstring)."""
+    `wrong_mm`), 'search', 'objective' or 'tie' (module docstring)."""
     shape = shape_floor(model, keypoints) if own_shape else None
 
     def tracker() -> Tracker:
@@ -59,12 +61,16 @@ def first_frame(depth: np.ndarray, intrinsics, model: HandModel, keypoints: np.n
     out["true"] = row(given, work, start)
     solved = given.track(depth)
     out["true_solved"] = row(given, work, solved.params)
-    error, score = out["searched"][:2]
-    if error < wrong_mm:
-        out["verdict"] = "right"
-    else:
-        # (the solved pose counts while it is still the true one: from a start off the hand
-        # the solve can go where the searched pose is)
-        truths = [out["true"][1]] + [out["true_solved"][1]] * (out["true_solved"][0] < wrong_mm)
-        out["verdict"] = "search" if min(truths) < score else "objective"
+    out["verdict"] = verdict(out["searched"], out["true"], out["true_solved"], wrong_mm)
     return out
+
+
+def verdict(searched: tuple, true: tuple, true_solved: tuple, wrong_mm: float = WRONG_MM) -> str:
+    """'right', 'search', 'objective' or 'tie' from the three poses' (error mm, score, ...)."""
+    error, score = searched[:2]
+    if error < wrong_mm:
+        return "right"
+    # (the solved pose counts while it is still the true one: from a start off the hand the
+    # solve can go where the searched pose is)
+    truth = min([true[1]] + [true_solved[1]] * (true_solved[0] < wrong_mm))
+    return "search" if truth < (1 - TIE) * score else "objective" if truth > (1 + TIE) * score else "tie"

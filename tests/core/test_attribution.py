@@ -1,6 +1,6 @@
 """eval/attribution.py: a wrong first frame named the search's or the objective's failure."""
 
-from smd_handcap.eval.attribution import WRONG_MM, first_frame
+from smd_handcap.eval.attribution import TIE, WRONG_MM, first_frame, verdict
 from smd_handcap.model import kinematics
 from smd_handcap.track.settings import TrackerSettings
 
@@ -35,3 +35,12 @@ def test_a_search_too_short_to_find_the_hand_is_the_search_s_failure(frame):
     assert out["searched"][0] > 10.0
     assert out["true_solved"][0] < 10.0
     assert out["verdict"] == "search"
+
+
+def test_the_verdict_counts_the_solved_pose_only_near_the_truth_and_calls_near_scores_a_tie():
+    wrong = (50.0, 1.0)
+    assert verdict((10.0, 9.0), (5.0, 1.0), (5.0, 1.0)) == "right"
+    assert verdict(wrong, (5.0, 2.0), (8.0, 0.5)) == "search"          # the solved pose wins
+    assert verdict(wrong, (5.0, 2.0), (45.0, 0.5)) == "objective"      # ... but it left the truth
+    assert verdict(wrong, (5.0, 1.0 + TIE / 2), (8.0, 3.0)) == "tie"
+    assert verdict(wrong, (5.0, 1.0 - 2 * TIE), (8.0, 3.0)) == "search"
