@@ -54,7 +54,8 @@ def first_frame(depth: np.ndarray, intrinsics, model: HandModel, keypoints: np.n
     searcher = tracker()
     found = searcher.track(depth)
     work = searcher.working_depth(depth)
-    out = {"searched": row(searcher, work, found.params) if found.params is not None
+    # (a frame with no hand found carries the zero pose: nothing searched to score)
+    out = {"searched": row(searcher, work, found.params) if np.any(found.params)
            else (np.nan, np.inf, None)}
     given = tracker()
     start = given.start(init_keypoints=keypoints, scale=given.scale if shape is not None else None)

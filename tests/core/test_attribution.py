@@ -1,4 +1,5 @@
 """eval/attribution.py: a wrong first frame named the search's or the objective's failure."""
+import numpy as np
 
 from smd_handcap.eval.attribution import TIE, WRONG_MM, first_frame, verdict
 from smd_handcap.model import kinematics
@@ -44,3 +45,13 @@ def test_the_verdict_counts_the_solved_pose_only_near_the_truth_and_calls_near_s
     assert verdict(wrong, (5.0, 2.0), (45.0, 0.5)) == "objective"      # ... but it left the truth
     assert verdict(wrong, (5.0, 1.0 + TIE / 2), (8.0, 3.0)) == "tie"
     assert verdict(wrong, (5.0, 1.0 - 2 * TIE), (8.0, 3.0)) == "search"
+
+
+def test_an_empty_frame_has_no_searched_pose_and_tells_nothing(frame):
+    """No depth at all: the search finds nothing (no pose to score, not the zero pose's
+    keypoints), and no pose scores on it either: a tie."""
+    model, intr, p, depth = frame
+    out = first_frame(np.zeros_like(depth), intr, model, kinematics.keypoints(model, p))
+    assert np.isnan(out["searched"][0]) and out["searched"][1] == np.inf
+    assert out["true"][1] == np.inf
+    assert out["verdict"] == "tie"
