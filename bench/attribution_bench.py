@@ -17,7 +17,6 @@ real takes' frame 0 with the pose placed by eye as the true one.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
 
@@ -25,8 +24,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # one core, as the other be
 
 import numpy as np  # noqa: E402
 
-from bench.real_bench import REAL, eval_take  # noqa: E402
-from smd_handcap.eval.attribution import first_frame  # noqa: E402
+from bench.real_bench import eval_take, real_takes  # noqa: E402
+from smd_handcap.eval import other_world  # noqa: E402
+from smd_handcap.eval.attribution import VERDICTS, first_frame  # noqa: E402
 from smd_handcap.eval.splits import split_specs  # noqa: E402
 from smd_handcap.io.take import Take  # noqa: E402
 from smd_handcap.model.default_hand import default_hand  # noqa: E402
@@ -34,6 +34,14 @@ from smd_handcap.track.settings import TrackerSettings  # noqa: E402
 
 POSES = ("searched", "true", "true_solved")
 REAL_WRONG_MM = 30.0   # the real takes' truth is a pose placed by eye
+
+
+def counted(runs: list[dict], total: dict) -> dict:
+    """{verdict: count} of `runs` (first_frame's results), each also added to `total`."""
+    got = {v: sum(r["verdict"] == v for r in runs) for v in VERDICTS}
+    for v in VERDICTS:
+        total[v] += got[v]
+    return got
 
 
 def cell(row: tuple) -> str:
@@ -71,15 +79,13 @@ def seeds_table(split: str, seeds, frames: int = 8) -> dict:
     change is judged on these counts (one seed's take flips on a small change)."""
     print(f"\nFrame 0 of the {split} split over seeds {', '.join(map(str, seeds))}, the built-in "
           f"proportions: right / search / objective / tie, median searched error mm")
-    total = {"right": 0, "search": 0, "objective": 0, "tie": 0}
+    total = dict.fromkeys(VERDICTS, 0)
     for spec in split_specs(split, frames):
         path = eval_take(spec)
         take, gt = Take.open(path), np.load(path / "gt.npz")
         runs = [first_frame(take.read(0), take.intrinsics, default_hand(spec.side), gt["keypoints"][0],
                             TrackerSettings(seed=seed)) for seed in seeds]
-        got = {v: sum(r["verdict"] == v for r in runs) for v in total}
-        for v in total:
-            total[v] += got[v]
+        got = counted(runs, total)
         print(f"{spec.scene + ' ' + spec.hand + ' ' + spec.motion:40s} {got['right']:3d} {got['search']:3d} "
               f"{got['objective']:3d} {got['tie']:3d}  {np.median([r['searched'][0] for r in runs]):6.1f}", flush=True)
     print(f"  {split}: right {total['right']}, search {total['search']}, objective {total['objective']}, "
@@ -93,15 +99,13 @@ def real_table(seeds, wrong_mm: float = REAL_WRONG_MM) -> dict:
     print(f"\nReal takes, frame 0 over seeds {', '.join(map(str, seeds))}, the pose by eye as the "
           f"true one (wrong over {wrong_mm:.0f} mm): right / search / objective / tie; median "
           f"searched error, searched and by-eye-solved scores x 1000")
-    total = {"right": 0, "search": 0, "objective": 0, "tie": 0}
-    for path in sorted(p for p in REAL.iterdir() if (p / "start_pose_by_eye.json").exists()):
+    total = dict.fromkeys(VERDICTS, 0)
+    for path in real_takes():
         take = Take.open(path)
-        eye = np.array(json.loads((path / "start_pose_by_eye.json").read_text())["keypoints"])
+        eye = other_world.pose_by_eye(path)
         runs = [first_frame(take.read(0), take.intrinsics, default_hand("right"), eye,
                             TrackerSettings(seed=seed), wrong_mm=wrong_mm) for seed in seeds]
-        got = {v: sum(r["verdict"] == v for r in runs) for v in total}
-        for v in total:
-            total[v] += got[v]
+        got = counted(runs, total)
         scores = " ".join(f"{r['searched'][1] * 1000:.1f}/{r['true_solved'][1] * 1000:.1f}" for r in runs)
         print(f"{path.name:40s} {got['right']:3d} {got['search']:3d} {got['objective']:3d} {got['tie']:3d}  "
               f"{np.median([r['searched'][0] for r in runs]):6.1f}  {scores}", flush=True)

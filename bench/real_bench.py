@@ -158,15 +158,20 @@ def split_table(split: str, frames: int, scenes, starts=(False, True)) -> list[d
     return rows
 
 
+def real_takes() -> list[Path]:
+    """The real take folders that have a pose placed by eye, in name order."""
+    return sorted(p for p in REAL.iterdir() if (p / "start_pose_by_eye.json").exists())
+
+
 def real_table(starts=(False, True), frames: int | None = None):
-    takes = sorted(p for p in REAL.iterdir() if (p / "start_pose_by_eye.json").exists())
+    takes = real_takes()
     print(f"\nReal takes ({REAL.relative_to(REPO)}: RealSense SR305, 640x480, no ground truth; "
           "frame 0 against the pose placed by eye)")
     print(f"{'take':18s} {'start':5s} {'frames':>6s} {'lost':>4s} {'off':>3s} {'ms med':>6s} {'p95':>6s} "
           f"{'res':>5s} {'expl0':>5s} {'thumb0':>6s} {'tips0':>6s} {'mirrored':>8s} {'scale':>5s}")
     print("  (off: frames whose palm lies outside the box drawn around the hand, hand_boxes_by_eye.json)")
     for path in takes:
-        eye = np.array(json.loads((path / "start_pose_by_eye.json").read_text())["keypoints"])
+        eye = other_world.pose_by_eye(path)
         boxes = other_world.hand_boxes(path)
         for start in starts:
             take, results = solve(path, "right", eye if start else None)
@@ -201,14 +206,14 @@ WRONG_THUMB_MM, WRONG_TIPS_MM = 60.0, 30.0   # frame 0 that far from the pose by
 def real_seeds_table(seeds=REAL_SEEDS, starts=(False, True)):
     """The real takes again with other seeds (the sample sets of every solve): seed 0's row
     alone is one draw of a search that can go either way on a real frame."""
-    takes = sorted(p for p in REAL.iterdir() if (p / "start_pose_by_eye.json").exists())
+    takes = real_takes()
     print(f"\nReal takes, seeds {', '.join(map(str, seeds))} (the table above is seed 0): frame 0 wrong "
           f"(mirrored, or thumb tip > {WRONG_THUMB_MM:.0f} mm or fingertips > {WRONG_TIPS_MM:.0f} mm from the "
           "pose by eye), frames off the hand, lost; thumb0 and tips0 the median over the seeds")
     print(f"{'take':18s} {'start':5s} {'runs':>4s} {'wrong0':>6s} {'mirr0':>5s} {'off':>7s} {'lost':>7s} "
           f"{'thumb0':>6s} {'tips0':>6s} {'ms med':>6s}")
     for path in takes:
-        eye = np.array(json.loads((path / "start_pose_by_eye.json").read_text())["keypoints"])
+        eye = other_world.pose_by_eye(path)
         boxes = other_world.hand_boxes(path)
         for start in starts:
             wrong = mirrored = off = lost = frames = 0

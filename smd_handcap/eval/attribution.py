@@ -28,6 +28,7 @@ from .other_world import shape_floor
 
 WRONG_MM = 20.0        # a first frame whose mean keypoint error is above this is wrong
 TIE = 0.1              # scores within this share of each other: a tie (the frame hardly tells)
+VERDICTS = ("right", "search", "objective", "tie")
 
 
 def first_frame(depth: np.ndarray, intrinsics, model: HandModel, keypoints: np.ndarray,
@@ -46,28 +47,28 @@ def first_frame(depth: np.ndarray, intrinsics, model: HandModel, keypoints: np.n
                        shape["digit_scale"])
         return t
 
-    def row(t: Tracker, work: np.ndarray, p: np.ndarray) -> tuple:
+    def row(t: Tracker, p: np.ndarray) -> tuple:
+        if not np.any(p):           # (a frame with no hand found carries the zero pose)
+            return np.nan, np.inf, None
         error = float(np.linalg.norm(t.keypoints(p) - keypoints, axis=-1).mean() * 1000)
         score, fit = t.pose_score(work, p)
         return error, score, fit
 
+    # the frame as both trackers see it: a fresh tracker's first plane draw is theirs
+    work = Tracker(model, intrinsics, settings).working_depth(depth)
     searcher = tracker()
     found = searcher.track(depth)
-    work = searcher.working_depth(depth)
-    # (a frame with no hand found carries the zero pose: nothing searched to score)
-    out = {"searched": row(searcher, work, found.params) if np.any(found.params)
-           else (np.nan, np.inf, None)}
+    out = {"searched": row(searcher, found.params)}
     given = tracker()
     start = given.start(init_keypoints=keypoints, scale=given.scale if shape is not None else None)
-    out["true"] = row(given, work, start)
-    solved = given.track(depth)
-    out["true_solved"] = row(given, work, solved.params)
+    out["true"] = row(given, start)
+    out["true_solved"] = row(given, given.track(depth).params)
     out["verdict"] = verdict(out["searched"], out["true"], out["true_solved"], wrong_mm)
     return out
 
 
 def verdict(searched: tuple, true: tuple, true_solved: tuple, wrong_mm: float = WRONG_MM) -> str:
-    """'right', 'search', 'objective' or 'tie' from the three poses' (error mm, score, ...)."""
+    """One of VERDICTS from the three poses' (error mm, score, ...)."""
     error, score = searched[:2]
     if error < wrong_mm:
         return "right"

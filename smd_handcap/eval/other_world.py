@@ -81,6 +81,11 @@ def hand_boxes(take_dir) -> list:
     return json.loads((Path(take_dir) / "hand_boxes_by_eye.json").read_text())["boxes"]
 
 
+def pose_by_eye(take_dir) -> np.ndarray:
+    """(21,3) m: a real take's frame-0 keypoints placed by eye (its `start_pose_by_eye.json`)."""
+    return np.array(json.loads((Path(take_dir) / "start_pose_by_eye.json").read_text())["keypoints"])
+
+
 def off_the_hand(keypoints: np.ndarray, box, intr: Intrinsics) -> bool:
     """Whether the palm's centre (the mean of `dofs.PALM_KEYPOINTS` of keypoints (21,3) m) projects outside
     `box` (u0, v0, u1, v1) px of the full frame; a lost frame (NaN) is not off the hand."""

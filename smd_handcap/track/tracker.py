@@ -193,7 +193,8 @@ class Tracker:
         if obs is None:
             return np.inf, None
         problem = self._problem(obs)
-        return self._place_score(depth, p, problem), problem.fit_report(p)
+        fit = problem.fit_report(p)
+        return self._place_score(depth, p, problem, fit), fit
 
     def use_hand(self, scale: float, shape: Shape, digit_scale: dict) -> None:
         """Track a hand of known proportions: size, palm shape and digit lengths set, none of
@@ -803,12 +804,13 @@ class Tracker:
                 if parts is not None:
                     yield parts
 
-    def _place_score(self, depth, p, problem) -> float:
-        """Lower is likelier the hand: the fit's badness at p over the share of its
-        segmentation's pixels the part classifier calls hand (`init.hand_share`)."""
+    def _place_score(self, depth, p, problem, fit=None) -> float:
+        """Lower is likelier the hand: the fit's badness at p (`fit`, its FitReport if made
+        already) over the share of its segmentation's pixels the part classifier calls hand
+        (`init.hand_share`)."""
         mask = self._mask_of(problem.obs)
         share = init.hand_share(self._part_probs(depth, mask), mask)
-        return _place_badness(problem.fit_report(p), share)
+        return _place_badness(problem.fit_report(p) if fit is None else fit, share)
 
     def _part_probs(self, depth, mask=None) -> np.ndarray:
         """`init.part_probs` of this frame, made once per frame; with `mask` (H,W) bool, its

@@ -1,12 +1,12 @@
 """Real RealSense SR305 frames (tests/assets/realdata/sr305, MIT, no ground truth: a start
 pose placed by eye on frame 0): the first frame found without help is the hand, not the body
 behind it, and is not mirrored (the thumb on the little finger's side)."""
-import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from smd_handcap.eval.other_world import pose_by_eye
 from smd_handcap.io.take import Take
 from smd_handcap.model.default_hand import default_hand
 from smd_handcap.track.tracker import Tracker
@@ -20,7 +20,7 @@ THUMB, TIPS, LITTLE = 4, [8, 12, 16, 20], 20
 @pytest.fixture(scope="module", params=["sr305_s0_230536", "sr305_s0_231615"])
 def first_frame(request):
     take = Take.open(REAL / request.param)
-    eye = np.array(json.loads((take.root / "start_pose_by_eye.json").read_text())["keypoints"])
+    eye = pose_by_eye(take.root)
     result = Tracker(default_hand(), take.intrinsics).track(take.read(0))
     return request.param, result, eye
 
@@ -64,7 +64,7 @@ def test_off_the_hand_tells_a_head_from_the_hand():
     the head is on take 230536, frame 3) is off it; a lost frame is not."""
     from smd_handcap.eval.other_world import hand_boxes, off_the_hand
     take = Take.open(REAL / "sr305_s0_230536")
-    eye = np.array(json.loads((take.root / "start_pose_by_eye.json").read_text())["keypoints"])
+    eye = pose_by_eye(take.root)
     box = hand_boxes(take.root)[0]
     assert not off_the_hand(eye, box, take.intrinsics)
     assert off_the_hand(eye + [0.0, -0.2, 0.0], box, take.intrinsics)
@@ -147,7 +147,7 @@ def test_a_start_pose_s_size_is_fitted_on_its_frame():
     to knuckles (the wrist clicked down the forearm): the size it gives is fitted with the
     pose on the first frame, which then fits instead of being lost."""
     take = Take.open(REAL / "sr305_s0_230536")
-    eye = np.array(json.loads((take.root / "start_pose_by_eye.json").read_text())["keypoints"])
+    eye = pose_by_eye(take.root)
     from smd_handcap.fit.calibration import keypoint_scale
     given = keypoint_scale(default_hand(), eye)
     tracker = Tracker(default_hand(), take.intrinsics)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from smd_handcap import synth
+from smd_handcap.eval.other_world import pose_by_eye
 from smd_handcap.io.take import Take
 from smd_handcap.model import dofs, kinematics
 from smd_handcap.model.default_hand import default_hand
@@ -93,11 +94,10 @@ def test_the_start_frame_keeps_the_start_pose_s_fit():
     backward pass reaches frame 0 from frame 1 and fits it as another pose (fingertips
     ~10 cm from the by-eye pose, at a residual like the forward pass's); averaged with it,
     frame 0 left the start. Kept: frame 0 is the forward pass's, near the start."""
-    import json
     from pathlib import Path
     root = Path(__file__).resolve().parents[1] / "assets" / "realdata" / "sr305" / "sr305_s0_230536"
     real = Take.open(root)
-    eye = np.array(json.loads((root / "start_pose_by_eye.json").read_text())["keypoints"])
+    eye = pose_by_eye(root)
     solve = TakeSolve(real, default_hand(), TrackerSettings(seed=1), init_keypoints=eye)
     res = solve.run()
     np.testing.assert_array_equal(res[0].params, solve.ahead[0].params)
