@@ -19,6 +19,9 @@ hand of the take's side as the model.
   skeleton) the tracked model explains, residual, ms/frame, frame 0's thumb tip and
   fingertips against the by-eye pose, mirrored or not; then (full run) the same takes with
   seeds 1-4, how often frame 0 is wrong and how many frames are off the hand.
+- Own proportions (full run): each split from the depth alone again, the tracker given the
+  hand's own size, palm length and width and digit lengths (its shape floor) with
+  calibration off: the gain a shape calibration that found the hand would bring.
 - Sensor ablation (full run): the built-in hand in the plain scene with each artefact alone.
 - Speed (full run): per-frame ms on 60-frame tuning takes, calibration on and off.
 
@@ -72,18 +75,24 @@ def eval_take(spec: TakeSpec, sensor: RealSensorModel | None = None, tag: str = 
     return path
 
 
-def solve(path: Path, side: str, start: np.ndarray | None, settings: TrackerSettings | None = None):
-    """Both ways, the tracker's defaults (or `settings`); `start` (21,3) m on frame 0 or None."""
+def solve(path: Path, side: str, start: np.ndarray | None, settings: TrackerSettings | None = None,
+          model=None):
+    """Both ways, the tracker's defaults (or `settings`) and the built-in hand of `side` (or
+    `model`); `start` (21,3) m on frame 0 or None."""
     take = Take.open(path)
-    return take, track_take_both_ways(take, default_hand(side), settings, init_keypoints=start)
+    model = default_hand(side) if model is None else model
+    return take, track_take_both_ways(take, model, settings, init_keypoints=start)
 
 
-def synthetic_row(path: Path, start: bool, overlay_frames=(0, -1), tag: str = "") -> dict:
+def synthetic_row(path: Path, start: bool, overlay_frames=(0, -1), tag: str = "", model=None,
+                  settings: TrackerSettings | None = None) -> dict:
+    """A take's row of the split tables, tracked with the built-in hand (or `model` with
+    `settings`); overlays of `overlay_frames` under build/eval_overlays/synthetic/."""
     gt = np.load(path / "gt.npz")
     side = str(gt["side"])
     eye = np.array(json.loads((path / "start_pose.json").read_text())["keypoints"]) if start else None
-    take, results = solve(path, side, eye)
-    model = default_hand(side)
+    take, results = solve(path, side, eye, settings, model)
+    model = default_hand(side) if model is None else model
     explained, mirrored = [], []
     n = len(results)
     wanted = {i % n for i in overlay_frames}
@@ -121,16 +130,61 @@ def floor_table(specs):
           "digit lengths: other_world.shape_floor)")
     print(f"{'hand':18s} {'length':>6s} {'size':>5s} {'mean':>5s} {'max':>5s}  {'at':12s} | "
           f"{'size':>5s} {'palm':>9s} {'mean':>5s} {'max':>5s}  at")
-    pose = any_motion_params("tap", 10)[5]
     for name in sorted({s.hand for s in specs}):
-        hand = make_hand(name, ASSETS)
-        kp = hand.keypoints(pose)
-        f = other_world.definition_floor(default_hand(hand.side), kp)
-        g = other_world.shape_floor(default_hand(hand.side), kp, f["scale"])
+        hand, f, g = own_proportions(name)
         print(f"{name:18s} {hand.hand_length * 1000:6.0f} {f['scale']:5.2f} {f['mean_mm']:5.1f} "
               f"{f['max_mm']:5.1f}  {f['worst_keypoint']:12s} | {g['scale']:5.2f} "
               f"{g['palm_length']:4.2f}x{g['palm_width']:4.2f} {g['mean_mm']:5.1f} {g['max_mm']:5.1f}  "
               f"{g['worst_keypoint']}", flush=True)
+
+
+_OWN: dict = {}
+
+
+def own_proportions(name: str):
+    """(hand, uniform floor, shape floor) of evaluation hand `name`: the built-in hand fitted
+    to its joints in an open pose, at its best uniform size (`definition_floor`) and with
+    its proportions fitted too (`shape_floor`); made once per run."""
+    if name not in _OWN:
+        hand = make_hand(name, ASSETS)
+        kp = hand.keypoints(any_motion_params("tap", 10)[5])
+        f = other_world.definition_floor(default_hand(hand.side), kp)
+        _OWN[name] = (hand, f, other_world.shape_floor(default_hand(hand.side), kp, f["scale"]))
+    return _OWN[name]
+
+
+# the tracker given a hand's proportions: nothing left to calibrate
+GIVEN = TrackerSettings().changed(calibration__size_frames=0, calibration__digit_frames=0,
+                                  calibration__shape_frames=0)
+
+
+def proportions_table(split: str, frames: int, scenes, rows: list[dict]) -> list[dict]:
+    """The split from the depth alone with each hand's own proportions given (`own_proportions`'
+    shape floor: size, palm length and width, digit lengths; calibration off) beside the
+    defaults' `rows` (split_table's): what a shape calibration that found the hand could
+    gain, take by take."""
+    specs = split_specs(split, frames, scenes)
+    print(f"\n{split} split from the depth alone, the built-in hand's proportions calibrated (defaults) / "
+          f"the hand's own given (size, palm, digit lengths of its shape floor; calibration off)")
+    print(f"{'take':52s} {'mean':>6s} {'<20':>5s} {'scale':>5s} | {'mean':>6s} {'<20':>5s} {'lost':>4s} "
+          f"{'expl':>5s} {'mir':>4s} {'size':>5s} {'palm':>9s}")
+    auto = [r for r in rows if not r["start"]]
+    out = []
+    for spec, before in zip(specs, auto):
+        _, _, g = own_proportions(spec.hand)
+        model = other_world.reshaped(default_hand(spec.side), g)
+        m = synthetic_row(eval_take(spec), False, overlay_frames=(), model=model, settings=GIVEN)
+        out.append(m)
+        print(f"{spec.scene + ' ' + spec.hand + ' ' + spec.motion + ' s' + str(spec.seed):52s} "
+              f"{before['mean_mm']:6.1f} {before['under20_pct']:5.1f} {before['scale']:5.2f} | "
+              f"{m['mean_mm']:6.1f} {m['under20_pct']:5.1f} {m['lost']:4d} {m['explained_pct']:5.1f} "
+              f"{m['mirrored_pct']:4.0f} {g['scale']:5.2f} {g['palm_length']:4.2f}x{g['palm_width']:4.2f}",
+              flush=True)
+    print(f"{'  mean over the split':52s} {np.nanmean([r['mean_mm'] for r in auto]):6.1f} "
+          f"{np.mean([r['under20_pct'] for r in auto]):5.1f} {'':5s} | "
+          f"{np.nanmean([r['mean_mm'] for r in out]):6.1f} {np.mean([r['under20_pct'] for r in out]):5.1f} "
+          f"{sum(r['lost'] for r in out):4d}")
+    return out
 
 
 def split_table(split: str, frames: int, scenes, starts=(False, True)) -> list[dict]:
@@ -294,6 +348,8 @@ def main(argv=None):
     ap.add_argument("--frames", type=int, default=8, help="frames per synthetic take")
     ap.add_argument("--no-real", action="store_true")
     ap.add_argument("--splits", default="tuning,report")
+    ap.add_argument("--no-proportions", dest="proportions", action="store_false",
+                    help="without the tables of the splits tracked with each hand's own proportions given")
     ap.add_argument("--speed-frames", type=int, default=60, help="frames per take of the speed table (0: none)")
     args = ap.parse_args(argv)
     t0 = time.time()
@@ -305,7 +361,9 @@ def main(argv=None):
     if not args.quick:
         floor_table([s for split in splits for s in split_specs(split, frames)])
     for split in splits:
-        split_table(split, frames, scenes)
+        rows = split_table(split, frames, scenes)
+        if args.proportions and not args.quick:
+            proportions_table(split, frames, scenes, rows)
     if not args.no_real:
         real_table()
         if not args.quick:

@@ -168,3 +168,10 @@ def shape_floor(model: HandModel, keypoints: np.ndarray, start_scale: float = 1.
     return {"scale": float(x[0]), "palm_length": float(x[1]), "palm_width": float(x[2]),
             "digit_scale": dict(zip(dofs.DIGITS, map(float, x[3:]))), "mean_mm": float(err.mean()),
             "max_mm": float(err.max()), "worst_keypoint": dofs.KEYPOINT_NAMES[int(err.argmax())]}
+
+
+def reshaped(model: HandModel, floor: dict) -> HandModel:
+    """`model` given the proportions `shape_floor` found for another hand (size, palm length
+    and width, digit lengths): the hand a perfect shape calibration would track with."""
+    from ..model.shape import Shape
+    return model.scaled(floor["scale"], floor["digit_scale"], Shape(floor["palm_length"], floor["palm_width"], 1.0))

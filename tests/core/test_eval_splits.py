@@ -9,6 +9,7 @@ from smd_handcap.eval.overlay import overlay
 from smd_handcap.eval.splits import TakeSpec, check_disjoint, split_specs
 from smd_handcap.model import kinematics
 from smd_handcap.model.default_hand import default_hand
+from smd_handcap.model.shape import Shape
 from smd_handcap.synth import motion_params
 from smd_handcap.synth.scenes import SCENES
 
@@ -77,3 +78,17 @@ def test_definition_floor_is_zero_for_the_same_hand_and_finds_its_size():
     big = model.scaled(1.1, {"index": 1.15})
     f = other_world.definition_floor(model, kinematics.keypoints(big, p), scales=(0.9, 1.0, 1.1))
     assert f["scale"] == 1.1 and 0.5 < f["mean_mm"] < 10 and f["worst_keypoint"].startswith("index")
+
+
+def test_reshaped_gives_the_built_in_hand_another_hands_proportions():
+    model = default_hand()
+    p = motion_params("tap", 1)[0]
+    other = model.scaled(1.08, {"index": 1.1, "little": 0.9}, Shape(1.15, 0.85, 1.0))
+    kp = kinematics.keypoints(other, p)
+    floor = other_world.shape_floor(model, kp)
+    hand = other_world.reshaped(model, floor)
+    err = np.linalg.norm(kinematics.keypoints(hand, kinematics.fit_to_keypoints(hand, kp)) - kp, axis=1) * 1000
+    uniform = other_world.definition_floor(model, kp)
+    assert err.mean() < 1.0 < uniform["mean_mm"]          # the proportions were what was off
+    assert floor["palm_length"] == pytest.approx(1.15, abs=0.03)
+    assert floor["palm_width"] == pytest.approx(0.85, abs=0.05)

@@ -5,8 +5,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from smd_handcap.eval import other_world
 from smd_handcap.eval.splits import TakeSpec
 from smd_handcap.io.take import Take
+from smd_handcap.model.default_hand import default_hand
 from smd_handcap.synth.real_sensor import RealSensorModel
 from smd_handcap.synth.scene_takes import write_eval_take
 from smd_handcap.synth.sensor import SensorModel
@@ -44,3 +46,21 @@ def test_bench_row_on_the_builtin_hand(tmp_path, monkeypatch):
     assert row["frames"] == 4 and row["lost"] == 0 and row["mean_mm"] < 10
     assert row["explained_pct"] > 50 and row["mirrored_pct"] == 0
     assert len(list((tmp_path / "overlays" / "synthetic").glob("*.png"))) == 2
+
+
+@pytest.mark.slow
+def test_bench_row_with_a_hands_own_proportions_given(tmp_path, monkeypatch):
+    # the own-proportions tables: the varied hand's shape given, nothing calibrated, and the
+    # row tracks it at least as well as the built-in proportions calibrated on 4 frames
+    from bench import real_bench
+    monkeypatch.setattr(real_bench, "OVERLAYS", tmp_path / "overlays")
+    spec = TakeSpec("t", "plain", "varied:3:right", "tap", 7, frames=4)
+    path = write_eval_take(tmp_path / "take", spec, ASSETS, QUIET)
+    _, _, floor = real_bench.own_proportions(spec.hand)
+    model = other_world.reshaped(default_hand("right"), floor)
+    given = real_bench.synthetic_row(path, start=False, overlay_frames=(), model=model, settings=real_bench.GIVEN)
+    assert given["scale"] == 1.0                           # the size is the model's: no votes
+    assert floor["palm_width"] > 1.1                       # (shape 3: a wide palm, a short hand)
+    auto = real_bench.synthetic_row(path, start=False, overlay_frames=())
+    assert given["lost"] == 0 and given["mean_mm"] < min(auto["mean_mm"], 10)
+    assert not (tmp_path / "overlays" / "synthetic").exists()
