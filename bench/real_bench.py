@@ -26,7 +26,8 @@ hand of the take's side as the model.
 - Speed (full run): per-frame ms on 60-frame tuning takes, calibration on and off.
 
 Columns: mean = mean keypoint error mm (lost frames included as tracked), <20 = % frames
-whose worst keypoint is under 20 mm, lost = frames called lost, ms med / p95 per frame (both
+whose worst keypoint is under 20 mm, f0 = frame 0's mean keypoint error mm (from a start
+pose: how near the given hand the first frame ends), lost = frames called lost, ms med / p95 per frame (both
 passes), res = mean residual mm, expl = % of the hand's pixels within 15 mm of the tracked
 model, mir = % of frames whose thumb tip is nearer the true little fingertip than the true
 thumb tip, scale = the calibrated size, worst = the keypoint most often the worst one.
@@ -109,15 +110,18 @@ def synthetic_row(path: Path, start: bool, overlay_frames=(0, -1), tag: str = ""
             cv2.imwrite(str(out), img)
     row = other_world.summarise(results, gt["keypoints"], explained)
     row["mirrored_pct"] = float(np.mean(mirrored) * 100)
+    # frame 0 alone: from a start pose, how near its hand the first frame ends
+    row["frame0_mm"] = float(np.linalg.norm(results[0].keypoints - gt["keypoints"][0], axis=1).mean() * 1000)
     return row
 
 
-HEADER = (f"{'take':52s} {'start':5s} {'mean':>6s} {'<20':>5s} {'lost':>4s} {'ms med':>6s} {'p95':>6s} "
+HEADER = (f"{'take':52s} {'start':5s} {'mean':>6s} {'<20':>5s} {'f0':>5s} {'lost':>4s} {'ms med':>6s} {'p95':>6s} "
           f"{'res':>5s} {'expl':>5s} {'mir':>4s} {'scale':>5s}  worst")
 
 
 def fmt(name: str, start: bool, m: dict) -> str:
     return (f"{name:52s} {'yes' if start else 'no':5s} {m['mean_mm']:6.1f} {m['under20_pct']:5.1f} "
+            f"{m['frame0_mm']:5.1f} "
             f"{m['lost']:4d} {m['ms_median']:6.0f} {m['ms_p95']:6.0f} {m['residual_mm']:5.1f} "
             f"{m['explained_pct']:5.1f} {m['mirrored_pct']:4.0f} {m['scale']:5.2f}  {m['worst_keypoint']}")
 
@@ -206,7 +210,8 @@ def split_table(split: str, frames: int, scenes, starts=(False, True)) -> list[d
         mean = np.nanmean([r["mean_mm"] for r in sub]) if none < len(sub) else float("nan")
         print(f"{'  mean over the split':52s} {'yes' if start else 'no':5s} "
               f"{mean:6.1f} {np.mean([r['under20_pct'] for r in sub]):5.1f} "
-              f"{sum(r['lost'] for r in sub):4d} {np.median([r['ms_median'] for r in sub]):6.0f} "
+              f"{np.nanmean([r['frame0_mm'] for r in sub]):5.1f} {sum(r['lost'] for r in sub):4d} "
+              f"{np.median([r['ms_median'] for r in sub]):6.0f} "
               f"{np.median([r['ms_p95'] for r in sub]):6.0f}"
               + (f"   ({none} take(s) lost on every frame, left out of the mean)" if none else ""))
     return rows

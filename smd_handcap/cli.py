@@ -83,7 +83,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--out", required=True, metavar="RESULT.npz", help="result file to write")
     t.add_argument("--init-keypoints", metavar="FILE.json",
                    help='start pose: {"frame": i, "keypoints": [[x, y, z] x 21]}, metres, '
-                        'camera space; frame = position in the take (0-based)')
+                        'camera space; frame = position in the take (0-based). The keypoints also '
+                        'give the hand\'s size, palm and digit lengths when a hand fits them and the '
+                        'first frame agrees')
     t.add_argument("--optimiser", choices=("smd", "gd", "bfgs", "powell", "apf"), default="smd")
     t.add_argument("--iterations", type=_positive_int, metavar="N",
                    help="optimiser iterations per frame at most (default: tracker's)")

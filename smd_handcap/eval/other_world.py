@@ -137,37 +137,11 @@ def definition_floor(model: HandModel, keypoints: np.ndarray, scales=np.linspace
 
 
 def shape_floor(model: HandModel, keypoints: np.ndarray, start_scale: float = 1.0) -> dict:
-    """The floor once the hand's proportions are fitted too: size, palm length and width
-    (model/shape.py) and the five digit lengths, within the tracker's calibration limits,
-    fitted with the pose to `keypoints (21,3)` m (least squares on the keypoints, the pose
-    refitted at every trial; thickness moves no keypoint). Returns the floor's mean_mm,
-    max_mm, worst_keypoint and the factors found."""
-    from dataclasses import replace
-
-    from scipy.optimize import least_squares
-
-    from ..fit.calibration import DIGIT_LIMITS, SCALE_LIMITS
-    from ..fit.shape import SHAPE_LIMITS
-    from ..model.shape import Shape
-    # keypoints need no skin: a one-vertex copy keeps every trial's reshaping cheap
-    light = replace(model, vertices=model.vertices[:1], triangles=model.triangles[:0],
-                    skin_bones=model.skin_bones[:1], skin_weights=model.skin_weights[:1])
-
-    def hand(x):
-        return light.scaled(float(x[0]), dict(zip(dofs.DIGITS, map(float, x[3:]))), Shape(x[1], x[2], 1.0))
-
-    def error(x):
-        m = hand(x)
-        return (kinematics.keypoints(m, kinematics.fit_to_keypoints(m, keypoints)) - keypoints).ravel()
-
-    lo = [SCALE_LIMITS[0], SHAPE_LIMITS[0], SHAPE_LIMITS[0]] + [DIGIT_LIMITS[0]] * 5
-    hi = [SCALE_LIMITS[1], SHAPE_LIMITS[1], SHAPE_LIMITS[1]] + [DIGIT_LIMITS[1]] * 5
-    x0 = np.clip([start_scale] + [1.0] * 7, lo, hi)
-    x = least_squares(error, x0, bounds=(lo, hi), diff_step=1e-3, max_nfev=60).x
-    err = np.linalg.norm(error(x).reshape(21, 3), axis=1) * 1000
-    return {"scale": float(x[0]), "palm_length": float(x[1]), "palm_width": float(x[2]),
-            "digit_scale": dict(zip(dofs.DIGITS, map(float, x[3:]))), "mean_mm": float(err.mean()),
-            "max_mm": float(err.max()), "worst_keypoint": dofs.KEYPOINT_NAMES[int(err.argmax())]}
+    """The floor once the hand's proportions are fitted too (`fit.proportions.fit_proportions`
+    to the hand's own joints `keypoints (21,3)` m): its mean_mm, max_mm, worst_keypoint and
+    the factors found (size, palm length and width, digit lengths)."""
+    from ..fit.proportions import fit_proportions
+    return fit_proportions(model, keypoints, start_scale)
 
 
 def reshaped(model: HandModel, floor: dict) -> HandModel:

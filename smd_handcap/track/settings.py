@@ -91,6 +91,8 @@ class CalibrationSettings:
     keep_coverage: float = 0.8        #   with this share of the model on the hand
     keep_explained: float = 0.85      #   and this share of the hand explained
     floor_ratio: float = 1.2          # both residual gates at least this many times the take's fit level
+    from_keypoints: bool = True       # a start pose's keypoints give the palm and digit proportions too
+                                      #   (fit/proportions.py), kept if they fit its frame better
 
 
 @dataclass

@@ -23,6 +23,7 @@ from ..depth.planes import find_plane, remove_plane
 from ..fit.calibration import DIGIT_LIMITS, SCALE_LIMITS, best_size, keypoint_scale, refine_digits
 from ..fit.objective import DepthProblem
 from ..fit.polish import polish
+from ..fit.proportions import JOINTS_MM, fit_proportions
 from ..fit.sampling import Sampler, make_pool, posed_pool
 from ..fit.shape import SHAPE_LIMITS, palm_facing, refine_shape
 from ..fit.terms.thumb_hold import THUMB_HOLD_SEEN
@@ -38,6 +39,7 @@ __all__ = ["FrameResult", "Tracker", "TrackerSettings"]
 _PALM_ONLY = np.arange(dofs.N_PARAMS) < 6
 # a lost frame has no keypoints (its params are the last pose tracked, for continuity)
 LOST_KEYPOINTS = np.full((21, 3), np.nan)
+START_KEPT = 0.02    # m: the start keypoints' proportions are kept only by a solve ending this near them
 # one unit per parameter for step sizes and convergence: 1 mm, 1°
 PARAM_SCALE = np.where(dofs.IS_ANGLE, np.deg2rad(1.0), 0.001)
 
@@ -83,6 +85,8 @@ class Tracker:
         self._plane_rng = np.random.default_rng(s.seed)      # RANSAC's draws (depth/planes.py)
         self._size_looks: list[float] = []   # rms m of the frames looked at for a size vote
         self._size_given = False             # the size came with the start pose's keypoints
+        self._proportions_given = None       # (start keypoints, their proportions) until tried on frame 0
+        self._proportions_kept = False       # palm and digits from the start keypoints: not calibrated
 
     def _make_optimiser(self):
         s = self.settings
@@ -102,13 +106,17 @@ class Tracker:
               scale: float | None = None) -> np.ndarray | None:
         """Start from a known pose (params, or 21 keypoints in camera space, m) instead of
         finding the hand automatically on the first frame; returns the pose (26,) the next
-        frame is solved from (the keypoints' fit), or None."""
+        frame is solved from (the keypoints' fit), or None. Keypoints also give the hand's
+        proportions, tried on the first frame (`calibration.from_keypoints`)."""
+        self._proportions_given = None
         if init_keypoints is not None:
             kp = np.asarray(init_keypoints, float)
             if kp.shape != (21, 3) or not np.all(np.isfinite(kp)):
                 raise ValueError("init keypoints must be 21 finite (x, y, z) points in metres")
             if scale is None:                 # hand size from the keypoints' wrist-to-MCP spans
                 scale = keypoint_scale(self.model, kp)
+                if self.settings.calibration.from_keypoints:
+                    self._proportions_given = self._proportions_from(kp, scale)
             model = self.model.scaled(scale)
             init_params = kinematics.fit_to_keypoints(model, kp)
         if scale is not None:
@@ -228,6 +236,53 @@ class Tracker:
         s = self.settings.segment
         plane = find_plane(depth, self.intr, self._plane_rng, min_share=s.plane_share)
         return depth if plane is None else remove_plane(depth, self.intr, plane, s.plane_tol)
+
+    def _proportions_from(self, kp: np.ndarray, scale: float):
+        """(kp, fit_proportions' dict) of start keypoints `kp (21,3)` m, fitted from size
+        `scale`: the hand's proportions, to be tried on the start frame (`_check_proportions`);
+        None where they are the model's own or no hand's joints (JOINTS_MM)."""
+        found = fit_proportions(self.base_model, kp, scale)
+        if found["mean_mm"] > JOINTS_MM:
+            # no hand's joints: clicked by eye, a real take's gave a palm of 1.25 x 1.25 and
+            # fingers so short that 20 % less of its hand was explained
+            return None
+        shape = Shape(found["palm_length"], found["palm_width"], 1.0)
+        if shape == self.shape and all(abs(v - self.digit_scale[d]) < 1e-6 for d, v in found["digit_scale"].items()):
+            return None
+        return kp, found
+
+    def _check_proportions(self, depth, p, problem):
+        """(params, iterations, problem) on the start frame: the pose solved with the built-in
+        proportions (p on `problem`, from the keypoints' fit at their span size) against the
+        keypoints' own proportions (`_proportions_from`), solved from the same keypoints; the
+        better fit keeps its proportions, and with the keypoints' the size, digit and shape
+        calibration is off (their fit to all 21 joints is the hand's)."""
+        (kp, found), self._proportions_given = self._proportions_given, None
+        built_in = (self.model, self.pool, self.shape, dict(self.digit_scale), self.scale)
+        # (the built-in proportions' track goes on as if this solve had not been made: the
+        # same sample draws and step sizes)
+        sampler, optimiser = copy.deepcopy(self.sampler.__dict__), copy.deepcopy(self.opt)
+        self.shape = Shape(found["palm_length"], found["palm_width"], 1.0)
+        self._set_digit_scale(found["digit_scale"])
+        self.scale = found["scale"]
+        self.opt.reset()
+        q0 = dofs.constrain(kinematics.fit_to_keypoints(self.model.scaled(self.scale), kp))
+        self._calibration_paused = True           # (the frame votes once, on the winner)
+        q, iters, theirs = self._solve(depth, q0, self.settings.init.iterations, near=True)
+        self._calibration_paused = False
+        # (a fit the tracker keeps, on the keypoints' hand: beside a held cylinder one was
+        # called lost, and the search that followed found a mirrored hand 73 mm away)
+        fit = theirs.fit_report(q) if theirs is not None else None
+        if (fit is not None and self._lost_reason(fit) is None and fit.badness < problem.fit_report(p).badness
+                and np.linalg.norm(self.keypoints(q) - kp, axis=1).mean() < START_KEPT):
+            self._scale_estimates = [self.scale] * max(1, self.settings.calibration.size_frames)
+            self._proportions_kept = True
+            self._last_good = q0
+            return q, iters, theirs
+        self.model, self.pool, self.shape, self.digit_scale, self.scale = built_in
+        self.sampler.__dict__.update(sampler)
+        self.sampler.pool, self.opt = self.pool, optimiser
+        return p, iters, problem
 
     def _resize_given(self, problem, p) -> np.ndarray:
         """The size the start pose's keypoints gave, fitted with the pose on the first frame
@@ -373,7 +428,9 @@ class Tracker:
         """What calibration found, or why it found nothing (one line per part, for the console)."""
         c = self.settings.calibration
         votes = self._scale_estimates
-        if self._size_given:
+        if self._proportions_kept:
+            size = f"hand size {self.scale:.3f} from the start pose's keypoints"
+        elif self._size_given:
             size = f"hand size {self.scale:.3f} from the start pose's keypoints, fitted on its frame"
         elif c.size_frames == 0:
             size = f"hand size {self.scale:.3f} as given (calibration off)"
@@ -390,6 +447,9 @@ class Tracker:
 
     def _digit_report(self) -> str:
         c = self.settings.calibration
+        if self._proportions_kept:
+            lengths = ", ".join(f"{d} {self.digit_scale[d]:.3f}" for d in dofs.DIGITS)
+            return f"digit lengths from the start pose's keypoints ({lengths})"
         if c.digit_frames == 0:
             return "digit lengths as given (calibration off)"
         counts = {d: len(v) for d, v in self._digit_votes.items()}
@@ -407,6 +467,9 @@ class Tracker:
         """Each shape factor's value and votes, or why it was not calibrated: its votes
         against the ones needed and the commonest reason a frame did not vote."""
         c = self.settings.calibration
+        if self._proportions_kept:
+            return (f"palm length {self.shape.palm_length:.3f} and width {self.shape.palm_width:.3f} from the "
+                    f"start pose's keypoints")
         if c.shape_frames == 0:
             return "palm and thickness as given (calibration off)"
         pending = self._size_pending()
@@ -487,12 +550,14 @@ class Tracker:
     @property
     def _shape_sizing(self) -> bool:
         """The size is known, fewer shape vote frames than `calibration.shape_frames`."""
-        return len(self._shape_estimates) < self.settings.calibration.shape_frames and bool(self._scale_estimates)
+        return (len(self._shape_estimates) < self.settings.calibration.shape_frames and bool(self._scale_estimates)
+                and not self._proportions_kept)
 
     @property
     def _digit_sizing(self) -> bool:
         """The size is known, fewer digit votes than `calibration.digit_frames`."""
-        return len(self._digit_estimates) < self.settings.calibration.digit_frames and bool(self._scale_estimates)
+        return (len(self._digit_estimates) < self.settings.calibration.digit_frames and bool(self._scale_estimates)
+                and not self._proportions_kept)
 
     def _segment(self, depth, p, reach=None):
         """(observation of the hand around pose p, the skinning matrices at p (B,3,4), the
@@ -747,6 +812,9 @@ class Tracker:
             p, iters, problem = self._solve(depth, p, self.settings.init.iterations, near=True)  # dropped
             if problem is not None and self._size_given:
                 p = self._resize_given(problem, p)
+            if problem is not None and self._proportions_given is not None:
+                p, more, problem = self._check_proportions(depth, p, problem)
+                iters += more
             return p, iters, problem
         if self._last_good is not None:
             # the hand is usually still near where the track was lost: if a solve from there

@@ -568,7 +568,8 @@ def test_a_start_size_fitted_to_its_limit_is_not_taken(tmp_path):
     from its true keypoints: the size fitted with the pose on the first frame ran to the
     lower limit (0.8: the cylinder's pixels are fitted too, by a smaller hand), and the take
     tracked mirrored at 76 mm. A size at a limit is a wall, not a fit: the keypoints' size
-    stays."""
+    stays. (The built-in proportions' path: the keypoints' own, `calibration.from_keypoints`,
+    keep their size unfitted.)"""
     import json
     from pathlib import Path
 
@@ -580,7 +581,8 @@ def test_a_start_size_fitted_to_its_limit_is_not_taken(tmp_path):
                            assets)
     take = Take.open(path)
     eye = np.array(json.loads((path / "start_pose.json").read_text())["keypoints"])
-    tracker = Tracker(default_hand("right"), take.intrinsics)
+    tracker = Tracker(default_hand("right"), take.intrinsics,
+                      TrackerSettings().changed(calibration__from_keypoints=False))
     tracker.start(init_keypoints=eye)
     given = tracker.scale
     tracker.track(take.read(0))

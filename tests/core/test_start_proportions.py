@@ -1,0 +1,101 @@
+"""A start pose given as keypoints gives the hand's proportions too (`Tracker.start`,
+fit/proportions.py), checked on its frame against the built-in proportions."""
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from smd_handcap import synth
+from smd_handcap.eval.splits import TakeSpec
+from smd_handcap.fit.proportions import JOINTS_MM, fit_proportions
+from smd_handcap.io.take import Take
+from smd_handcap.model import dofs
+from smd_handcap.model.default_hand import default_hand
+from smd_handcap.model.shape import Shape
+from smd_handcap.synth.scene_takes import write_eval_take
+from smd_handcap.track.tracker import Tracker, TrackerSettings
+
+ASSETS = Path(__file__).resolve().parents[1] / "assets" / "webxr-generic-hand"
+
+
+def frame0_error_mm(tracker, take, kp):
+    r = tracker.track(take.read(0))
+    assert not r.lost
+    return np.linalg.norm(r.keypoints - kp, axis=1).mean() * 1000
+
+
+def test_fit_proportions_finds_a_reshaped_hand_and_leaves_the_models_own():
+    model = default_hand()
+    p = synth.motion_params("tap", 1)[0]
+    own = fit_proportions(model, synth_keypoints(model, p))
+    assert own["scale"] == 1.0 and own["palm_length"] == 1.0 and set(own["digit_scale"].values()) == {1.0}
+    other = model.scaled(0.92, {"index": 1.1, "ring": 0.9}, Shape(1.1, 0.9, 1.0))
+    got = fit_proportions(model, synth_keypoints(other, p))
+    assert got["mean_mm"] < 0.5 and got["scale"] == pytest.approx(0.92, abs=0.02)
+    assert got["palm_length"] == pytest.approx(1.1, abs=0.03) and got["palm_width"] == pytest.approx(0.9, abs=0.05)
+    assert got["digit_scale"]["index"] == pytest.approx(1.1, abs=0.03)
+
+
+def synth_keypoints(model, p):
+    from smd_handcap.model import kinematics
+    return kinematics.keypoints(model, p)
+
+
+@pytest.mark.slow
+def test_start_keypoints_of_another_hand_give_its_proportions(tmp_path):
+    # shape 2 (palm 0.96 long x 1.16 wide, size 0.92): from its true keypoints the tracker
+    # takes those proportions, says so, and frame 0 fits its joints better than the built-in
+    # proportions do (which the keypoints' wrist-to-MCP spans size)
+    path = write_eval_take(tmp_path / "take", TakeSpec("t", "plain", "varied:2:left", "behind", 2, frames=1), ASSETS)
+    take = Take.open(path)
+    kp = np.array(json.loads((path / "start_pose.json").read_text())["keypoints"])
+    errors = {}
+    for given in (True, False):
+        tracker = Tracker(default_hand("left"), take.intrinsics,
+                          TrackerSettings().changed(calibration__from_keypoints=given))
+        tracker.start(init_keypoints=kp)
+        errors[given] = frame0_error_mm(tracker, take, kp)
+        if given:
+            found = fit_proportions(default_hand("left"), kp)
+            assert tracker.shape.palm_width == pytest.approx(found["palm_width"])
+            assert found["palm_width"] > 1.05
+            assert tracker.digit_scale == pytest.approx(found["digit_scale"])
+            assert "digit lengths from the start pose's keypoints" in tracker.calibration_report()
+        else:
+            assert tracker.shape == Shape() and set(tracker.digit_scale.values()) == {1.0}
+    assert errors[True] < errors[False] - 2.0 and errors[True] < 6.0
+
+
+@pytest.mark.slow
+def test_start_keypoints_whose_proportions_the_depth_does_not_show_give_way(tmp_path):
+    # the built-in hand's take, started from its keypoints with every fingertip 12 mm further
+    # out along its finger (keypoints clicked past the tips): the fit to them makes the
+    # fingers long, the frame fits the built-in proportions better, and those are kept
+    path = tmp_path / "grasp"
+    synth.synth_take(path, "grasp", frames=1, width=320, height=240, seed=3)
+    take, gt = Take.open(path), np.load(path / "gt.npz")
+    kp = gt["keypoints"][0].copy()
+    for tip in dofs.FINGERTIPS:
+        along = kp[tip] - kp[tip - 1]
+        kp[tip] += 0.012 * along / np.linalg.norm(along)
+    assert max(fit_proportions(default_hand(), kp)["digit_scale"].values()) > 1.05
+    tracker = Tracker(default_hand(), take.intrinsics)
+    tracker.start(init_keypoints=kp)
+    err = frame0_error_mm(tracker, take, gt["keypoints"][0])
+    assert tracker.shape == Shape() and set(tracker.digit_scale.values()) == {1.0}
+    assert "digit lengths from the start pose's keypoints" not in tracker.calibration_report()
+    assert err < 5.0
+
+
+@pytest.mark.parametrize("take", ["sr305_s0_230536", "sr305_s0_231615"])
+def test_keypoints_clicked_by_eye_give_no_proportions(take):
+    # the real takes' start poses (each joint clicked to +-5 px, depth read off the surface):
+    # no hand fits them within JOINTS_MM, so only the size comes from them
+    path = Path(__file__).resolve().parents[1] / "assets" / "realdata" / "sr305" / take
+    kp = np.array(json.loads((path / "start_pose_by_eye.json").read_text())["keypoints"])
+    assert fit_proportions(default_hand("right"), kp)["mean_mm"] > JOINTS_MM
+    tracker = Tracker(default_hand("right"), Take.open(path).intrinsics)
+    tracker.start(init_keypoints=kp)
+    assert tracker.shape == Shape() and set(tracker.digit_scale.values()) == {1.0}
+    assert tracker._proportions_given is None and tracker.scale != 1.0
