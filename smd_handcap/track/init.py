@@ -90,7 +90,7 @@ OPEN_SHARE = 0.3     # a region past a join whose outline goes on into more surf
                      #   share is a patch of a larger one (a body), not a hand
 DEEP_BLOB = 0.7      # m: the depth range of the surface whose far ends are looked at
 HAND_AREA = 0.3                  # in hand lengths²: a hand with a little forearm, seen from the front
-MIN_AREA, MAX_AREA = 0.04, 0.5   # a candidate's area in the image plane, in hand lengths² (a
+MIN_AREA, MAX_AREA = 0.04, 0.8   # a candidate's area in the image plane, in hand lengths² (a
                                  #   hand seen edge-on is about 0.1, an open hand with a little forearm 0.3;
                                  #   larger is a patch of a body, which any flat hand fits)
 

@@ -39,7 +39,8 @@ __all__ = ["FrameResult", "Tracker", "TrackerSettings"]
 _PALM_ONLY = np.arange(dofs.N_PARAMS) < 6
 # a lost frame has no keypoints (its params are the last pose tracked, for continuity)
 LOST_KEYPOINTS = np.full((21, 3), np.nan)
-START_KEPT = 0.02    # m: the start keypoints' proportions are kept only by a solve ending this near them
+START_KEPT = 0.02    # m: a start frame solved again is kept only if it ends this near the keypoints
+RESOLVED_SIZE = 0.03  # a start size refitted by more than this share is solved again at the new size
 # one unit per parameter for step sizes and convergence: 1 mm, 1°
 PARAM_SCALE = np.where(dofs.IS_ANGLE, np.deg2rad(1.0), 0.001)
 
@@ -87,6 +88,7 @@ class Tracker:
         self._size_given = False             # the size came with the start pose's keypoints
         self._proportions_given = None       # (start keypoints, their proportions) until tried on frame 0
         self._proportions_kept = False       # palm and digits from the start keypoints: not calibrated
+        self._start_keypoints = None         # (21,3) m the start pose's keypoints, if it was given so
 
     def _make_optimiser(self):
         s = self.settings
@@ -108,7 +110,7 @@ class Tracker:
         finding the hand automatically on the first frame; returns the pose (26,) the next
         frame is solved from (the keypoints' fit), or None. Keypoints also give the hand's
         proportions, tried on the first frame (`calibration.from_keypoints`)."""
-        self._proportions_given = None
+        self._proportions_given = self._start_keypoints = None
         if init_keypoints is not None:
             kp = np.asarray(init_keypoints, float)
             if kp.shape != (21, 3) or not np.all(np.isfinite(kp)):
@@ -119,6 +121,7 @@ class Tracker:
                     self._proportions_given = self._proportions_from(kp, scale)
             model = self.model.scaled(scale)
             init_params = kinematics.fit_to_keypoints(model, kp)
+            self._start_keypoints = kp
         if scale is not None:
             self.scale = float(scale)
             self._scale_estimates = [self.scale] * max(1, self.settings.calibration.size_frames)
@@ -253,21 +256,30 @@ class Tracker:
 
     def _check_proportions(self, depth, p, problem):
         """(params, iterations, problem) on the start frame: the pose solved with the built-in
-        proportions (p on `problem`, from the keypoints' fit at their span size) against the
-        keypoints' own proportions (`_proportions_from`), solved from the same keypoints; the
-        better fit keeps its proportions, and with the keypoints' the size, digit and shape
-        calibration is off (their fit to all 21 joints is the hand's)."""
+        proportions (p on `problem`) against the keypoints' own (`_proportions_from`), solved
+        from the same keypoints (`_try_start`); kept, the size, digit and shape calibration is
+        off (their fit to all 21 joints is the hand's)."""
         (kp, found), self._proportions_given = self._proportions_given, None
-        built_in = (self.model, self.pool, self.shape, dict(self.digit_scale), self.scale)
-        # (the built-in proportions' track goes on as if this solve had not been made: the
-        # same sample draws and step sizes)
+        p, iters, problem, taken = self._try_start(
+            depth, kp, p, problem, Shape(found["palm_length"], found["palm_width"], 1.0),
+            found["digit_scale"], found["scale"])
+        self._proportions_kept = taken
+        return p, iters, problem
+
+    def _try_start(self, depth, kp, p, problem, shape, digit_scale, scale):
+        """(params, iterations, problem, taken): the start frame solved again from keypoints
+        `kp (21,3)` m with the hand of `shape`, `digit_scale` and `scale`, taken if it fits
+        better than p on `problem`, is not lost and ends within START_KEPT of the keypoints;
+        else the hand and the track as before (the same sample draws and step sizes: the
+        track goes on as if this solve had not been made)."""
+        before = (self.model, self.pool, self.shape, dict(self.digit_scale), self.scale)
         sampler, optimiser = copy.deepcopy(self.sampler.__dict__), copy.deepcopy(self.opt)
-        self.shape = Shape(found["palm_length"], found["palm_width"], 1.0)
-        self._set_digit_scale(found["digit_scale"])
-        self.scale = found["scale"]
+        self.shape = shape
+        self._set_digit_scale(dict(digit_scale))
+        self.scale = float(scale)
         self.opt.reset()
         q0 = dofs.constrain(kinematics.fit_to_keypoints(self.model.scaled(self.scale), kp))
-        self._calibration_paused = True           # (the frame votes once, on the winner)
+        self._calibration_paused = True           # (the frame votes once, on the pose kept)
         q, iters, theirs = self._solve(depth, q0, self.settings.init.iterations, near=True)
         self._calibration_paused = False
         # (a fit the tracker keeps, on the keypoints' hand: beside a held cylinder one was
@@ -276,19 +288,19 @@ class Tracker:
         if (fit is not None and self._lost_reason(fit) is None and fit.badness < problem.fit_report(p).badness
                 and np.linalg.norm(self.keypoints(q) - kp, axis=1).mean() < START_KEPT):
             self._scale_estimates = [self.scale] * max(1, self.settings.calibration.size_frames)
-            self._proportions_kept = True
             self._last_good = q0
-            return q, iters, theirs
-        self.model, self.pool, self.shape, self.digit_scale, self.scale = built_in
+            return q, iters, theirs, True
+        self.model, self.pool, self.shape, self.digit_scale, self.scale = before
         self.sampler.__dict__.update(sampler)
         self.sampler.pool, self.opt = self.pool, optimiser
-        return p, iters, problem
+        return p, iters, problem, False
 
-    def _resize_given(self, problem, p) -> np.ndarray:
+    def _resize_given(self, problem, p):
         """The size the start pose's keypoints gave, fitted with the pose on the first frame
         (`best_size`): keypoints placed by eye or by another hand's joints put
         the wrist elsewhere, and the size from their spans was 16 % too large on a real take
-        (the frame then lost). Kept only if it fits the frame better; returns the pose."""
+        (the frame then lost). Kept only if it fits the frame better; returns (the pose, the
+        size fitted, None at a limit)."""
         s_new, p_new = best_size(problem, p, self.scale)
         before = problem.fit_report(p).badness
         at_limit = not SCALE_LIMITS[0] < s_new < SCALE_LIMITS[1]     # (a wall, not a fit: an
@@ -297,12 +309,12 @@ class Tracker:
         if at_limit or after.badness >= before:
             problem.scale = self.scale
             problem.update_visibility(p)
-            return p
+            return p, None if at_limit else s_new
         self.scale = s_new
         self._scale_estimates = [s_new] * max(1, self.settings.calibration.size_frames)
         problem.last_fit = after
         problem.update_visibility(p_new)
-        return p_new
+        return p_new, s_new
 
     def _second_opinion(self, depth, p, iters, problem):
         """A track that fits doubtfully frame after frame (a hand fitted back to front, a
@@ -810,10 +822,19 @@ class Tracker:
             p, self._start = self._start, None
             self._last_good = p          # a given start that fits badly is recovered from, not
             p, iters, problem = self._solve(depth, p, self.settings.init.iterations, near=True)  # dropped
+            fitted = span = self.scale
             if problem is not None and self._size_given:
-                p = self._resize_given(problem, p)
+                p, fitted = self._resize_given(problem, p)
             if problem is not None and self._proportions_given is not None:
                 p, more, problem = self._check_proportions(depth, p, problem)
+                iters += more
+            if (problem is not None and not self._proportions_kept and fitted is not None
+                    and abs(fitted / span - 1.0) > RESOLVED_SIZE):
+                # solved at the spans' size, the fingers curled into a hand too large (or
+                # stretched out of one too small), and at that pose the size fitted may not
+                # fit better: the frame solved again from the keypoints at that size
+                p, more, problem, _ = self._try_start(depth, self._start_keypoints, p, problem,
+                                                      self.shape, self.digit_scale, fitted)
                 iters += more
             return p, iters, problem
         if self._last_good is not None:

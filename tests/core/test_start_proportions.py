@@ -99,3 +99,28 @@ def test_keypoints_clicked_by_eye_give_no_proportions(take):
     tracker.start(init_keypoints=kp)
     assert tracker.shape == Shape() and set(tracker.digit_scale.values()) == {1.0}
     assert tracker._proportions_given is None and tracker.scale != 1.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_start_refitted_to_another_size_is_solved_again_at_it(seed, monkeypatch):
+    # the real take 230536 from its pose clicked by eye: the spans size the hand 1.16, the
+    # first solve curls the fingers and thumb into that hand, and the size refitted on the
+    # frame (about 0.9) does not fit better at that pose (seed 1) or keeps the curl (seed 0);
+    # solved again from the keypoints at the refitted size, the frame fits at half the badness
+    import smd_handcap.track.tracker as tracker_module
+    path = Path(__file__).resolve().parents[1] / "assets" / "realdata" / "sr305" / "sr305_s0_230536"
+    take = Take.open(path)
+    kp = np.array(json.loads((path / "start_pose_by_eye.json").read_text())["keypoints"])
+    got = {}
+    for resolve in (True, False):
+        if not resolve:
+            monkeypatch.setattr(tracker_module, "RESOLVED_SIZE", np.inf)
+        tracker = Tracker(default_hand("right"), take.intrinsics, TrackerSettings().changed(seed=seed))
+        tracker.start(init_keypoints=kp)
+        r = tracker.track(take.read(0))
+        _, fit = tracker.pose_score(tracker.working_depth(take.read(0)), r.params)
+        err = np.linalg.norm(r.keypoints - kp, axis=1) * 1000
+        got[resolve] = (fit.badness, err[dofs.KEYPOINT_NAMES.index("thumb_tip")], err[list(dofs.FINGERTIPS)].mean())
+    assert got[True][0] < 0.7 * got[False][0]
+    assert got[True][1] < 25 and got[True][2] < 25 and got[False][1] > 25
