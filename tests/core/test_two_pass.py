@@ -91,9 +91,11 @@ def test_a_lost_pass_gives_way(take):
 
 def test_the_start_frame_keeps_the_start_pose_s_fit():
     """Real take 230536 from the pose placed by eye, seed 1: its frames are 2 s apart, the
-    backward pass reaches frame 0 from frame 1 and fits it as another pose (fingertips
-    ~10 cm from the by-eye pose, at a residual like the forward pass's); averaged with it,
-    frame 0 left the start. Kept: frame 0 is the forward pass's, near the start."""
+    backward pass reaches frame 0 from frame 1 and fits it as another pose (fingertips ~10
+    cm from the by-eye pose when the start was tracked at the spans' size; since the start
+    frame is solved again at its fitted size, ~2 cm against the forward pass's 1 cm);
+    averaged with it, frame 0 left the start. Kept: frame 0 is the forward pass's, nearer
+    the start than the backward pass's."""
     from pathlib import Path
     root = Path(__file__).resolve().parents[1] / "assets" / "realdata" / "sr305" / "sr305_s0_230536"
     real = Take.open(root)
@@ -102,8 +104,9 @@ def test_the_start_frame_keeps_the_start_pose_s_fit():
     res = solve.run()
     np.testing.assert_array_equal(res[0].params, solve.ahead[0].params)
     tips = [8, 12, 16, 20]
-    assert np.linalg.norm(res[0].keypoints[tips] - eye[tips], axis=1).mean() < 0.035
-    assert np.linalg.norm(solve.tracker.keypoints(solve.behind[-1].params)[tips] - eye[tips], axis=1).mean() > 0.05
+    forward = np.linalg.norm(res[0].keypoints[tips] - eye[tips], axis=1).mean()
+    backward = np.linalg.norm(solve.tracker.keypoints(solve.behind[-1].params)[tips] - eye[tips], axis=1).mean()
+    assert forward < 0.02 and backward > forward + 0.005
 
 
 SETTINGS = TrackerSettings().changed(solve__iterations=10, calibration__size_frames=0)
