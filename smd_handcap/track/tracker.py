@@ -23,7 +23,6 @@ from ..depth.planes import find_plane, remove_plane
 from ..fit.calibration import DIGIT_LIMITS, SCALE_LIMITS, best_size, keypoint_scale, refine_digits
 from ..fit.objective import DepthProblem
 from ..fit.polish import polish
-from ..fit.proportions import JOINTS_MM, fit_proportions
 from ..fit.sampling import Sampler, make_pool, posed_pool
 from ..fit.shape import SHAPE_LIMITS, palm_facing, refine_shape
 from ..fit.terms.thumb_hold import THUMB_HOLD_SEEN
@@ -33,19 +32,18 @@ from ..model.shape import NAMES as SHAPE_NAMES
 from ..model.shape import Shape
 from . import init
 from .settings import FrameResult, TrackerSettings
+from .start import StartFromKeypoints
 
 __all__ = ["FrameResult", "Tracker", "TrackerSettings"]
 
 _PALM_ONLY = np.arange(dofs.N_PARAMS) < 6
 # a lost frame has no keypoints (its params are the last pose tracked, for continuity)
 LOST_KEYPOINTS = np.full((21, 3), np.nan)
-START_KEPT = 0.02    # m: a start frame solved again is kept only if it ends this near the keypoints
-RESOLVED_SIZE = 0.03  # a start size refitted by more than this share is solved again at the new size
 # one unit per parameter for step sizes and convergence: 1 mm, 1°
 PARAM_SCALE = np.where(dofs.IS_ANGLE, np.deg2rad(1.0), 0.001)
 
 
-class Tracker:
+class Tracker(StartFromKeypoints):
     def __init__(self, model: HandModel, intrinsics: Intrinsics, settings: TrackerSettings | None = None):
         self.base_model = model     # as given; `model` is it with the calibrated digit lengths
         self.model = model
@@ -239,82 +237,6 @@ class Tracker:
         s = self.settings.segment
         plane = find_plane(depth, self.intr, self._plane_rng, min_share=s.plane_share)
         return depth if plane is None else remove_plane(depth, self.intr, plane, s.plane_tol)
-
-    def _proportions_from(self, kp: np.ndarray, scale: float):
-        """(kp, fit_proportions' dict) of start keypoints `kp (21,3)` m, fitted from size
-        `scale`: the hand's proportions, to be tried on the start frame (`_check_proportions`);
-        None where they are the model's own or no hand's joints (JOINTS_MM)."""
-        found = fit_proportions(self.base_model, kp, scale)
-        if found["mean_mm"] > JOINTS_MM:
-            # no hand's joints: clicked by eye, a real take's gave a palm of 1.25 x 1.25 and
-            # fingers so short that 20 % less of its hand was explained
-            return None
-        shape = Shape(found["palm_length"], found["palm_width"], 1.0)
-        if shape == self.shape and all(abs(v - self.digit_scale[d]) < 1e-6 for d, v in found["digit_scale"].items()):
-            return None
-        return kp, found
-
-    def _check_proportions(self, depth, p, problem):
-        """(params, iterations, problem) on the start frame: the pose solved with the built-in
-        proportions (p on `problem`) against the keypoints' own (`_proportions_from`), solved
-        from the same keypoints (`_try_start`); kept, the size, digit and shape calibration is
-        off (their fit to all 21 joints is the hand's)."""
-        (kp, found), self._proportions_given = self._proportions_given, None
-        p, iters, problem, taken = self._try_start(
-            depth, kp, p, problem, Shape(found["palm_length"], found["palm_width"], 1.0),
-            found["digit_scale"], found["scale"])
-        self._proportions_kept = taken
-        return p, iters, problem
-
-    def _try_start(self, depth, kp, p, problem, shape, digit_scale, scale):
-        """(params, iterations, problem, taken): the start frame solved again from keypoints
-        `kp (21,3)` m with the hand of `shape`, `digit_scale` and `scale`, taken if it fits
-        better than p on `problem`, is not lost and ends within START_KEPT of the keypoints;
-        else the hand and the track as before (the same sample draws and step sizes: the
-        track goes on as if this solve had not been made)."""
-        before = (self.model, self.pool, self.shape, dict(self.digit_scale), self.scale)
-        sampler, optimiser = copy.deepcopy(self.sampler.__dict__), copy.deepcopy(self.opt)
-        self.shape = shape
-        self._set_digit_scale(dict(digit_scale))
-        self.scale = float(scale)
-        self.opt.reset()
-        q0 = dofs.constrain(kinematics.fit_to_keypoints(self.model.scaled(self.scale), kp))
-        self._calibration_paused = True           # (the frame votes once, on the pose kept)
-        q, iters, theirs = self._solve(depth, q0, self.settings.init.iterations, near=True)
-        self._calibration_paused = False
-        # (a fit the tracker keeps, on the keypoints' hand: beside a held cylinder one was
-        # called lost, and the search that followed found a mirrored hand 73 mm away)
-        fit = theirs.fit_report(q) if theirs is not None else None
-        if (fit is not None and self._lost_reason(fit) is None and fit.badness < problem.fit_report(p).badness
-                and np.linalg.norm(self.keypoints(q) - kp, axis=1).mean() < START_KEPT):
-            self._scale_estimates = [self.scale] * max(1, self.settings.calibration.size_frames)
-            self._last_good = q0
-            return q, iters, theirs, True
-        self.model, self.pool, self.shape, self.digit_scale, self.scale = before
-        self.sampler.__dict__.update(sampler)
-        self.sampler.pool, self.opt = self.pool, optimiser
-        return p, iters, problem, False
-
-    def _resize_given(self, problem, p):
-        """The size the start pose's keypoints gave, fitted with the pose on the first frame
-        (`best_size`): keypoints placed by eye or by another hand's joints put
-        the wrist elsewhere, and the size from their spans was 16 % too large on a real take
-        (the frame then lost). Kept only if it fits the frame better; returns (the pose, the
-        size fitted, None at a limit)."""
-        s_new, p_new = best_size(problem, p, self.scale)
-        before = problem.fit_report(p).badness
-        at_limit = not SCALE_LIMITS[0] < s_new < SCALE_LIMITS[1]     # (a wall, not a fit: an
-        problem.scale = s_new = float(np.clip(s_new, *SCALE_LIMITS))  #  object in the hand)
-        after = problem.fit_report(p_new)
-        if at_limit or after.badness >= before:
-            problem.scale = self.scale
-            problem.update_visibility(p)
-            return p, None if at_limit else s_new
-        self.scale = s_new
-        self._scale_estimates = [s_new] * max(1, self.settings.calibration.size_frames)
-        problem.last_fit = after
-        problem.update_visibility(p_new)
-        return p_new, s_new
 
     def _second_opinion(self, depth, p, iters, problem):
         """A track that fits doubtfully frame after frame (a hand fitted back to front, a
@@ -819,24 +741,7 @@ class Tracker:
         camera solved in full (and, while the fit is doubtful, `init.retries` more), the best
         fit then settled on its own segmentation (`init.settle`)."""
         if self._start is not None:
-            p, self._start = self._start, None
-            self._last_good = p          # a given start that fits badly is recovered from, not
-            p, iters, problem = self._solve(depth, p, self.settings.init.iterations, near=True)  # dropped
-            fitted = span = self.scale
-            if problem is not None and self._size_given:
-                p, fitted = self._resize_given(problem, p)
-            if problem is not None and self._proportions_given is not None:
-                p, more, problem = self._check_proportions(depth, p, problem)
-                iters += more
-            if (problem is not None and not self._proportions_kept and fitted is not None
-                    and abs(fitted / span - 1.0) > RESOLVED_SIZE):
-                # solved at the spans' size, the fingers curled into a hand too large (or
-                # stretched out of one too small), and at that pose the size fitted may not
-                # fit better: the frame solved again from the keypoints at that size
-                p, more, problem, _ = self._try_start(depth, self._start_keypoints, p, problem,
-                                                      self.shape, self.digit_scale, fitted)
-                iters += more
-            return p, iters, problem
+            return self._start_frame(depth)
         if self._last_good is not None:
             # the hand is usually still near where the track was lost: if a solve from there
             # fits well, that is the answer (blob hypotheses start from an open hand at the

@@ -108,14 +108,14 @@ def test_a_start_refitted_to_another_size_is_solved_again_at_it(seed, monkeypatc
     # first solve curls the fingers and thumb into that hand, and the size refitted on the
     # frame (about 0.9) does not fit better at that pose (seed 1) or keeps the curl (seed 0);
     # solved again from the keypoints at the refitted size, the frame fits at half the badness
-    import smd_handcap.track.tracker as tracker_module
+    import smd_handcap.track.start as start_module
     path = Path(__file__).resolve().parents[1] / "assets" / "realdata" / "sr305" / "sr305_s0_230536"
     take = Take.open(path)
     kp = np.array(json.loads((path / "start_pose_by_eye.json").read_text())["keypoints"])
     got = {}
     for resolve in (True, False):
         if not resolve:
-            monkeypatch.setattr(tracker_module, "RESOLVED_SIZE", np.inf)
+            monkeypatch.setattr(start_module, "RESOLVED_SIZE", np.inf)
         tracker = Tracker(default_hand("right"), take.intrinsics, TrackerSettings().changed(seed=seed))
         tracker.start(init_keypoints=kp)
         r = tracker.track(take.read(0))
