@@ -22,6 +22,9 @@ hand of the take's side as the model.
 - Own proportions (full run): each split from the depth alone again, the tracker given the
   hand's own size, palm length and width and digit lengths (its shape floor) with
   calibration off: the gain a shape calibration that found the hand would bring.
+- The performer's hand (full run): each split from the depth alone again with the hand
+  calibrated on another take of the same hand from its start pose (`--save-hand`, then
+  `--model HAND.npz --size-frames 0`): one take with a start pose serving the others.
 - Sensor ablation (full run): the built-in hand in the plain scene with each artefact alone.
 - Speed (full run): per-frame ms on 60-frame tuning takes, calibration on and off.
 
@@ -58,7 +61,7 @@ from smd_handcap.synth.real_sensor import RealSensorModel  # noqa: E402
 from smd_handcap.synth.scene_takes import EVAL_TAKES_VERSION, make_hand, write_eval_take  # noqa: E402
 from smd_handcap.synth.scenes import SCENES  # noqa: E402
 from smd_handcap.synth.sensor import SensorModel  # noqa: E402
-from smd_handcap.track.session import track_take_both_ways  # noqa: E402
+from smd_handcap.track.session import TakeSolve, track_take_both_ways  # noqa: E402
 from smd_handcap.track.settings import TrackerSettings  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -189,6 +192,53 @@ def proportions_table(split: str, frames: int, scenes, rows: list[dict]) -> list
           f"{np.nanmean([r['mean_mm'] for r in out]):6.1f} {np.mean([r['under20_pct'] for r in out]):5.1f} "
           f"{sum(r['lost'] for r in out):4d}")
     return out
+
+
+_PERFORMER: dict = {}
+# a performer's hand is calibrated on their cleanest take: the scenes from least to most in the way
+CLEAN_FIRST = ("plain", "sleeve", "head", "desk_oblique", "desk_top", "body", "ego", "second_hand",
+               "clutter", "object")
+
+
+def performer_hand(spec: TakeSpec):
+    """The hand calibrated on take `spec` tracked from its start pose (both ways, defaults):
+    with its keypoints' proportions, what `track --init-keypoints --save-hand` saves; made
+    once per run."""
+    if spec.name not in _PERFORMER:
+        path = eval_take(spec)
+        solve = TakeSolve(Take.open(path), default_hand(spec.side),
+                          init_keypoints=np.array(json.loads((path / "start_pose.json").read_text())["keypoints"]))
+        solve.run()
+        _PERFORMER[spec.name] = solve.tracker.calibrated_model()
+    return _PERFORMER[spec.name]
+
+
+def performer_table(split: str, frames: int, scenes, rows: list[dict]) -> list[dict]:
+    """The split from the depth alone with the performer's hand: the hand calibrated on the
+    cleanest other take of the same hand (CLEAN_FIRST) from its start pose (`performer_hand`),
+    calibration off (`track
+    --model HAND.npz --size-frames 0`): one take with a start pose, then every take of that
+    hand from the depth alone. Beside the defaults' `rows` (split_table's)."""
+    specs = split_specs(split, frames, scenes)
+    print(f"\n{split} split from the depth alone: defaults / with the hand saved from the cleanest other "
+          f"take of the same hand, tracked from its start pose (its keypoints' proportions; calibration off)")
+    print(f"{'take':52s} {'mean':>6s} {'<20':>5s} | {'mean':>6s} {'<20':>5s} {'lost':>4s}  hand from")
+    auto = [r for r in rows if not r["start"]]
+    out = []
+    for spec, before in zip(specs, auto):
+        others = [o for o in specs if o.hand == spec.hand and o.name != spec.name]
+        source = min(others, key=lambda o: CLEAN_FIRST.index(o.scene)) if others else None
+        if source is None:
+            continue
+        m = synthetic_row(eval_take(spec), False, overlay_frames=(), model=performer_hand(source), settings=GIVEN)
+        out.append((before, m))
+        print(f"{spec.scene + ' ' + spec.hand + ' ' + spec.motion + ' s' + str(spec.seed):52s} "
+              f"{before['mean_mm']:6.1f} {before['under20_pct']:5.1f} | {m['mean_mm']:6.1f} "
+              f"{m['under20_pct']:5.1f} {m['lost']:4d}  {source.scene} s{source.seed}", flush=True)
+    print(f"{'  mean over these takes':52s} {np.nanmean([b['mean_mm'] for b, _ in out]):6.1f} "
+          f"{np.mean([b['under20_pct'] for b, _ in out]):5.1f} | {np.nanmean([m['mean_mm'] for _, m in out]):6.1f} "
+          f"{np.mean([m['under20_pct'] for _, m in out]):5.1f} {sum(m['lost'] for _, m in out):4d}")
+    return [m for _, m in out]
 
 
 def split_table(split: str, frames: int, scenes, starts=(False, True)) -> list[dict]:
@@ -354,7 +404,8 @@ def main(argv=None):
     ap.add_argument("--no-real", action="store_true")
     ap.add_argument("--splits", default="tuning,report")
     ap.add_argument("--no-proportions", dest="proportions", action="store_false",
-                    help="without the tables of the splits tracked with each hand's own proportions given")
+                    help="without the tables of the splits tracked with each hand's own proportions given "
+                         "and with the hand saved from another take's start pose")
     ap.add_argument("--speed-frames", type=int, default=60, help="frames per take of the speed table (0: none)")
     args = ap.parse_args(argv)
     t0 = time.time()
@@ -369,6 +420,7 @@ def main(argv=None):
         rows = split_table(split, frames, scenes)
         if args.proportions and not args.quick:
             proportions_table(split, frames, scenes, rows)
+            performer_table(split, frames, scenes, rows)
     if not args.no_real:
         real_table()
         if not args.quick:

@@ -124,3 +124,27 @@ def test_a_start_refitted_to_another_size_is_solved_again_at_it(seed, monkeypatc
         got[resolve] = (fit.badness, err[dofs.KEYPOINT_NAMES.index("thumb_tip")], err[list(dofs.FINGERTIPS)].mean())
     assert got[True][0] < 0.7 * got[False][0]
     assert got[True][1] < 25 and got[True][2] < 25 and got[False][1] > 25
+
+
+@pytest.mark.slow
+def test_a_hand_saved_from_a_start_pose_tracks_another_take_of_it(tmp_path):
+    # one take of shape 1 (a long, narrow palm) from its true keypoints gives the hand's
+    # proportions; another take of the same hand, from the depth alone with that hand and
+    # calibration off (`track --model HAND.npz --size-frames 0`), beats the built-in hand
+    # calibrated on that take
+    from smd_handcap.track.session import TakeSolve, track_take_both_ways
+    one = write_eval_take(tmp_path / "one", TakeSpec("t", "plain", "varied:1:right", "tap", 11, frames=1), ASSETS)
+    other = write_eval_take(tmp_path / "other", TakeSpec("t", "plain", "varied:1:right", "grasp", 12, frames=4),
+                            ASSETS)
+    kp = np.array(json.loads((one / "start_pose.json").read_text())["keypoints"])
+    solve = TakeSolve(Take.open(one), default_hand("right"), init_keypoints=kp)
+    solve.run()
+    hand = solve.tracker.calibrated_model()
+    assert "from the start pose's keypoints" in solve.tracker.calibration_report()
+    gt = np.load(other / "gt.npz")
+    given = TrackerSettings().changed(calibration__size_frames=0, calibration__digit_frames=0)
+    errors = {}
+    for label, model, settings in (("saved", hand, given), ("built-in", default_hand("right"), None)):
+        res = track_take_both_ways(Take.open(other), model, settings)
+        errors[label] = np.mean([np.linalg.norm(r.keypoints - g, axis=1).mean() for r, g in zip(res, gt["keypoints"])])
+    assert errors["saved"] < errors["built-in"] - 0.002
