@@ -88,13 +88,18 @@ def solve(path: Path, side: str, start: np.ndarray | None, settings: TrackerSett
     return take, track_take_both_ways(take, model, settings, init_keypoints=start)
 
 
+def start_pose(path: Path) -> np.ndarray:
+    """(21,3) m: a rendered take's start pose (its true keypoints on frame 0, start_pose.json)."""
+    return np.array(json.loads((path / "start_pose.json").read_text())["keypoints"])
+
+
 def synthetic_row(path: Path, start: bool, overlay_frames=(0, -1), tag: str = "", model=None,
                   settings: TrackerSettings | None = None) -> dict:
     """A take's row of the split tables, tracked with the built-in hand (or `model` with
     `settings`); overlays of `overlay_frames` under build/eval_overlays/synthetic/."""
     gt = np.load(path / "gt.npz")
     side = str(gt["side"])
-    eye = np.array(json.loads((path / "start_pose.json").read_text())["keypoints"]) if start else None
+    eye = start_pose(path) if start else None
     take, results = solve(path, side, eye, settings, model)
     model = default_hand(side) if model is None else model
     explained, mirrored = [], []
@@ -161,8 +166,7 @@ def own_proportions(name: str):
 
 
 # the tracker given a hand's proportions: nothing left to calibrate
-GIVEN = TrackerSettings().changed(calibration__size_frames=0, calibration__digit_frames=0,
-                                  calibration__shape_frames=0)
+GIVEN = TrackerSettings().without_calibration()
 
 
 def proportions_table(split: str, frames: int, scenes, rows: list[dict]) -> list[dict]:
@@ -206,8 +210,7 @@ def performer_hand(spec: TakeSpec):
     once per run."""
     if spec.name not in _PERFORMER:
         path = eval_take(spec)
-        solve = TakeSolve(Take.open(path), default_hand(spec.side),
-                          init_keypoints=np.array(json.loads((path / "start_pose.json").read_text())["keypoints"]))
+        solve = TakeSolve(Take.open(path), default_hand(spec.side), init_keypoints=start_pose(path))
         solve.run()
         _PERFORMER[spec.name] = solve.tracker.calibrated_model()
     return _PERFORMER[spec.name]
@@ -227,9 +230,9 @@ def performer_table(split: str, frames: int, scenes, rows: list[dict]) -> list[d
     out = []
     for spec, before in zip(specs, auto):
         others = [o for o in specs if o.hand == spec.hand and o.name != spec.name]
-        source = min(others, key=lambda o: CLEAN_FIRST.index(o.scene)) if others else None
-        if source is None:
+        if not others:
             continue
+        source = min(others, key=lambda o: CLEAN_FIRST.index(o.scene))
         m = synthetic_row(eval_take(spec), False, overlay_frames=(), model=performer_hand(source), settings=GIVEN)
         out.append((before, m))
         print(f"{spec.scene + ' ' + spec.hand + ' ' + spec.motion + ' s' + str(spec.seed):52s} "
@@ -378,15 +381,13 @@ def speed_table(frames: int = 60):
     hand's size and shape as given), so the ratio in one run says what calibration costs;
     the share of frames over SLOW_MS and the slowest frames say where the p95 goes."""
     specs = [s for s in split_specs("tuning", frames) if s.scene in SPEED_SCENES]
-    off = TrackerSettings().changed(calibration__size_frames=0, calibration__digit_frames=0,
-                                    calibration__shape_frames=0)
     print(f"\nSpeed: tuning-split takes x {frames} frames, both ways, one core; defaults / calibration off")
     print(f"{'take':44s} {'calib':5s} {'mean':>6s} {'lost':>4s} {'ms med':>6s} {'p95':>6s} "
           f"{'>150':>5s}  slowest frames (ms)")
     for spec in specs:
         path = eval_take(spec)
         gt = np.load(path / "gt.npz")
-        for label, settings in (("on", None), ("off", off)):
+        for label, settings in (("on", None), ("off", GIVEN)):
             take = Take.open(path)
             results = track_take_both_ways(take, default_hand(spec.side), settings)
             m = other_world.summarise(results, gt["keypoints"])

@@ -22,7 +22,6 @@ from __future__ import annotations
 import numpy as np
 
 from ..model.hand_model import HandModel
-from ..model.shape import Shape
 from ..track.tracker import Tracker, TrackerSettings
 from .other_world import shape_floor
 
@@ -43,8 +42,7 @@ def first_frame(depth: np.ndarray, intrinsics, model: HandModel, keypoints: np.n
     def tracker() -> Tracker:
         t = Tracker(model, intrinsics, settings)
         if shape is not None:
-            t.use_hand(shape["scale"], Shape(shape["palm_length"], shape["palm_width"], 1.0),
-                       shape["digit_scale"])
+            t.use_hand(shape["scale"], shape["shape"], shape["digit_scale"])
         return t
 
     def row(t: Tracker, p: np.ndarray) -> tuple:

@@ -147,5 +147,4 @@ def shape_floor(model: HandModel, keypoints: np.ndarray, start_scale: float = 1.
 def reshaped(model: HandModel, floor: dict) -> HandModel:
     """`model` given the proportions `shape_floor` found for another hand (size, palm length
     and width, digit lengths): the hand a perfect shape calibration would track with."""
-    from ..model.shape import Shape
-    return model.scaled(floor["scale"], floor["digit_scale"], Shape(floor["palm_length"], floor["palm_width"], 1.0))
+    return model.scaled(floor["scale"], floor["digit_scale"], floor["shape"])

@@ -29,8 +29,9 @@ def fit_proportions(model: HandModel, keypoints: np.ndarray, start_scale: float 
     """Size, palm length and width and the five digit lengths, within the tracker's
     calibration limits, fitted with the pose to `keypoints (21,3)` m (least squares on the
     keypoints, the pose refitted at every trial; thickness moves no keypoint), from
-    `start_scale` and the model's proportions. Returns scale, palm_length, palm_width,
-    digit_scale {digit: factor}, and the fit's mean_mm, max_mm and worst_keypoint."""
+    `start_scale` and the model's proportions. Returns scale, palm_length, palm_width (and
+    shape: the two as a `Shape`, thickness 1), digit_scale {digit: factor}, and the fit's
+    mean_mm, max_mm and worst_keypoint."""
     from scipy.optimize import least_squares
     # keypoints need no skin: a one-vertex copy keeps every trial's reshaping cheap
     light = replace(model, vertices=model.vertices[:1], triangles=model.triangles[:0],
@@ -49,5 +50,6 @@ def fit_proportions(model: HandModel, keypoints: np.ndarray, start_scale: float 
     x = least_squares(error, x0, bounds=(lo, hi), diff_step=1e-3, max_nfev=max_evaluations).x
     err = np.linalg.norm(error(x).reshape(21, 3), axis=1) * 1000
     return {"scale": float(x[0]), "palm_length": float(x[1]), "palm_width": float(x[2]),
+            "shape": Shape(float(x[1]), float(x[2]), 1.0),
             "digit_scale": dict(zip(dofs.DIGITS, map(float, x[3:]))), "mean_mm": float(err.mean()),
             "max_mm": float(err.max()), "worst_keypoint": dofs.KEYPOINT_NAMES[int(err.argmax())]}

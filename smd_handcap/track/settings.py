@@ -154,6 +154,11 @@ class TrackerSettings:
             out = dataclasses.replace(out, **{stage: dataclasses.replace(getattr(out, stage), **values)})
         return out
 
+    def without_calibration(self) -> "TrackerSettings":
+        """A copy that calibrates nothing (size, digit and shape frames 0): a hand whose
+        proportions are given."""
+        return self.changed(calibration__size_frames=0, calibration__digit_frames=0, calibration__shape_frames=0)
+
     def get(self, key: str):
         """A setting by its `changed` name (`get("solve__iterations")`)."""
         stage, sep, name = key.partition("__")

@@ -15,7 +15,6 @@ import numpy as np
 from ..fit.calibration import SCALE_LIMITS, best_size
 from ..fit.proportions import JOINTS_MM, fit_proportions
 from ..model import dofs, kinematics
-from ..model.shape import Shape
 
 START_KEPT = 0.02     # m: a start frame solved again is kept only if it ends this near the keypoints
 RESOLVED_SIZE = 0.03  # a start size refitted by more than this share is solved again at the new size
@@ -48,28 +47,27 @@ class StartFromKeypoints:
         return p, iters, problem
 
     def _proportions_from(self, kp: np.ndarray, scale: float):
-        """(kp, fit_proportions' dict) of start keypoints `kp (21,3)` m, fitted from size
-        `scale`: the hand's proportions, to be tried on the start frame (`_check_proportions`);
-        None where they are the model's own or no hand's joints (JOINTS_MM)."""
+        """`fit_proportions`' dict of start keypoints `kp (21,3)` m, fitted from size `scale`:
+        the hand's proportions, to be tried on the start frame (`_check_proportions`); None
+        where they are the model's own or no hand's joints (JOINTS_MM)."""
         found = fit_proportions(self.base_model, kp, scale)
         if found["mean_mm"] > JOINTS_MM:
             # no hand's joints: clicked by eye, a real take's gave a palm of 1.25 x 1.25 and
             # fingers so short that 20 % less of its hand was explained
             return None
-        shape = Shape(found["palm_length"], found["palm_width"], 1.0)
-        if shape == self.shape and all(abs(v - self.digit_scale[d]) < 1e-6 for d, v in found["digit_scale"].items()):
+        if found["shape"] == self.shape and all(abs(v - self.digit_scale[d]) < 1e-6
+                                                for d, v in found["digit_scale"].items()):
             return None
-        return kp, found
+        return found
 
     def _check_proportions(self, depth, p, problem):
         """(params, iterations, problem) on the start frame: the pose solved with the built-in
         proportions (p on `problem`) against the keypoints' own (`_proportions_from`), solved
         from the same keypoints (`_try_start`); kept, the size, digit and shape calibration is
         off (their fit to all 21 joints is the hand's)."""
-        (kp, found), self._proportions_given = self._proportions_given, None
-        p, iters, problem, taken = self._try_start(
-            depth, kp, p, problem, Shape(found["palm_length"], found["palm_width"], 1.0),
-            found["digit_scale"], found["scale"])
+        found, self._proportions_given = self._proportions_given, None
+        p, iters, problem, taken = self._try_start(depth, self._start_keypoints, p, problem, found["shape"],
+                                                   found["digit_scale"], found["scale"])
         self._proportions_kept = taken
         return p, iters, problem
 

@@ -84,7 +84,7 @@ class Tracker(StartFromKeypoints):
         self._plane_rng = np.random.default_rng(s.seed)      # RANSAC's draws (depth/planes.py)
         self._size_looks: list[float] = []   # rms m of the frames looked at for a size vote
         self._size_given = False             # the size came with the start pose's keypoints
-        self._proportions_given = None       # (start keypoints, their proportions) until tried on frame 0
+        self._proportions_given = None       # the start keypoints' proportions until tried on frame 0
         self._proportions_kept = False       # palm and digits from the start keypoints: not calibrated
         self._start_keypoints = None         # (21,3) m the start pose's keypoints, if it was given so
 
@@ -208,8 +208,7 @@ class Tracker(StartFromKeypoints):
     def use_hand(self, scale: float, shape: Shape, digit_scale: dict) -> None:
         """Track a hand of known proportions: size, palm shape and digit lengths set, none of
         them calibrated (`calibration` frames 0)."""
-        self.settings = self.settings.changed(calibration__size_frames=0, calibration__digit_frames=0,
-                                              calibration__shape_frames=0)
+        self.settings = self.settings.without_calibration()
         self.scale = float(scale)
         self._scale_estimates = [self.scale]
         self.shape = shape

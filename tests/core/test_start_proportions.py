@@ -10,7 +10,7 @@ from smd_handcap import synth
 from smd_handcap.eval.splits import TakeSpec
 from smd_handcap.fit.proportions import JOINTS_MM, fit_proportions
 from smd_handcap.io.take import Take
-from smd_handcap.model import dofs
+from smd_handcap.model import dofs, kinematics
 from smd_handcap.model.default_hand import default_hand
 from smd_handcap.model.shape import Shape
 from smd_handcap.synth.scene_takes import write_eval_take
@@ -28,18 +28,13 @@ def frame0_error_mm(tracker, take, kp):
 def test_fit_proportions_finds_a_reshaped_hand_and_leaves_the_models_own():
     model = default_hand()
     p = synth.motion_params("tap", 1)[0]
-    own = fit_proportions(model, synth_keypoints(model, p))
+    own = fit_proportions(model, kinematics.keypoints(model, p))
     assert own["scale"] == 1.0 and own["palm_length"] == 1.0 and set(own["digit_scale"].values()) == {1.0}
     other = model.scaled(0.92, {"index": 1.1, "ring": 0.9}, Shape(1.1, 0.9, 1.0))
-    got = fit_proportions(model, synth_keypoints(other, p))
+    got = fit_proportions(model, kinematics.keypoints(other, p))
     assert got["mean_mm"] < 0.5 and got["scale"] == pytest.approx(0.92, abs=0.02)
     assert got["palm_length"] == pytest.approx(1.1, abs=0.03) and got["palm_width"] == pytest.approx(0.9, abs=0.05)
     assert got["digit_scale"]["index"] == pytest.approx(1.1, abs=0.03)
-
-
-def synth_keypoints(model, p):
-    from smd_handcap.model import kinematics
-    return kinematics.keypoints(model, p)
 
 
 @pytest.mark.slow
