@@ -113,15 +113,21 @@ def hand_regions(depth: np.ndarray, intr: Intrinsics, hand_length: float, most: 
     end, not at its nearest points), the most hand-sized first; then the nearest surfaces
     not reached from the first (a sleeve, a box or a second hand in front of the hand), none
     more than REST_DEPTH behind it.
-    Each candidate is a hand-sized area (MIN_AREA, MAX_AREA), at least a quarter of it new."""
+    Each candidate is a hand-sized area (MIN_AREA, MAX_AREA), at least a quarter of it new, or
+    (a far end) with most of its tips new: an arm towards the camera, foreshortened, has the
+    first region, grown from its elbow, reach over most of its hand, but not its fingertips."""
     seen = []
 
-    def fresh(region_k, first=False):
+    def fresh(region_k, first=False, tips=None):
+        """`region_k` is hand-sized and not one seen already; `tips` (H,W) bool: its far end."""
         area = _area(depth, intr, region_k) / hand_length ** 2
         if not region_k.any() or not (first or MIN_AREA <= area <= MAX_AREA):
             return False
-        if seen and np.count_nonzero(region_k & ~np.logical_or.reduce(seen)) < 0.25 * region_k.sum():
-            return False
+        if seen:
+            known = np.logical_or.reduce(seen)
+            if (np.count_nonzero(region_k & ~known) < 0.25 * region_k.sum()
+                    and (tips is None or np.count_nonzero(tips & ~known) <= 0.5 * tips.sum())):
+                return False
         seen.append(region_k)
         return True
 
@@ -155,11 +161,11 @@ def hand_regions(depth: np.ndarray, intr: Intrinsics, hand_length: float, most: 
                 goes_on = continued(depth, end, depth > 0)
                 if goes_on.sum() < OPEN_SHARE * _outline(end).sum():   # a hand ends at depth edges
                     size = _area(depth, intr, end) / (HAND_AREA * hand_length ** 2)
-                    beyond.append((abs(np.log(max(size, 1e-6))), end, goes_on))
-        for _, end, join in sorted(beyond, key=lambda e: e[0]):     # the most hand-sized first
+                    beyond.append((abs(np.log(max(size, 1e-6))), end, goes_on, tips))
+        for _, end, join, tips in sorted(beyond, key=lambda e: e[0]):     # the most hand-sized first
             if len(seen) >= most:
                 return
-            if fresh(end):
+            if fresh(end, tips=tips):
                 yield end, join
     rest = depth.copy()
     rest[reached] = 0

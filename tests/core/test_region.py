@@ -76,10 +76,10 @@ def test_a_surface_continued_beyond_the_region_is_found_where_it_goes_on():
     assert not continued(depth, region, mask).any()
 
 
-def _body_take(tmp_path, seed, frames):
+def _body_take(tmp_path, seed, frames, hand="varied:1:right"):
     """(take, gt, tracker, frame 0's depth with its planes out, its hand pixels) of a tuning-split
-    body take (the varied hand 1, tapping) rendered with `seed`."""
-    spec = TakeSpec("tuning", "body", "varied:1:right", "tap", seed, frames=frames)
+    body take (`hand`, tapping) rendered with `seed`."""
+    spec = TakeSpec("tuning", "body", hand, "tap", seed, frames=frames)
     path = write_eval_take(tmp_path / "take", spec, ASSETS)
     take, gt = Take.open(path), np.load(path / "gt.npz")
     tracker = Tracker(default_hand("right"), take.intrinsics)
@@ -110,6 +110,26 @@ def test_an_arm_nearest_the_camera_is_followed_to_its_hand(tmp_path):
     r1 = off.track(take.read(0))
     assert r1.lost or np.linalg.norm(r1.keypoints - gt["keypoints"][0], axis=1).mean() > 0.05   # one place only
     assert np.linalg.norm(r.keypoints - gt["keypoints"][0], axis=1).mean() < 0.025
+
+
+@pytest.mark.slow
+def test_a_foreshortened_arm_whose_first_region_covers_the_palm_has_its_fingers_end_searched(tmp_path):
+    """A body take of the tuning split (the WebXR hand, seed 77): the elbow nearest the camera,
+    the forearm towards the hand foreshortened, so the region grown from the elbow reaches over
+    most of the palm but not the fingers. The far end past its join (the hand) was dropped as
+    not new (under a quarter of it outside the first region) and the search ended on the forearm,
+    89 mm off; its far end's tips are new, so it is a place, and the first frame ends on the hand."""
+    take, gt, tracker, depth, hand = _body_take(tmp_path, seed=77, frames=1, hand="webxr:right")
+    length = tracker.hand_length
+    regions = [r for r, _ in init.hand_regions(depth, take.intrinsics, length, 4)]
+    first = regions[0]
+    assert (first & hand).sum() > 0.5 * hand.sum()                     # over most of the palm
+    on_hand = np.array([(r & hand).sum() / hand.sum() for r in regions[1:]])
+    share_new = [(r & ~first).sum() / r.sum() for r in regions[1:]]
+    k = int(np.argmax(on_hand))
+    assert on_hand[k] > 0.75 and share_new[k] < 0.25                   # the hand, mostly not new
+    r = tracker.track(take.read(0))
+    assert not r.lost and np.linalg.norm(r.keypoints - gt["keypoints"][0], axis=1).mean() < 0.025
 
 
 @pytest.mark.slow
