@@ -18,6 +18,12 @@ from pathlib import Path
 import numpy as np
 
 PROG = "python -m smd_handcap"
+# (the calibration needs more clear frames than a short take has: what a user can do instead)
+SHORT_TAKE_HINT = ("the take ({frames} frames) ended before the calibration did: its proportions stay the model's "
+                   "where no vote finished. For a short take give the hand instead: "
+                   "--model HAND.npz --size-frames 0, with HAND.npz saved by --save-hand from a longer take "
+                   "of the same performer (or a start pose, --init-keypoints, whose keypoints can give the "
+                   "proportions on its frame)")
 
 
 class CliError(Exception):
@@ -25,6 +31,7 @@ class CliError(Exception):
 
 
 # ----- argument types ----------------------------------------------------------------------
+
 
 def _whole_number(text: str, least: int) -> int:
     try:
@@ -315,6 +322,9 @@ def cmd_track(args) -> int:
     wall = time.perf_counter() - t0
     if hand_out is not None:
         tracker.calibrated_model().save(hand_out)
+        if tracker.calibrating:
+            print(f"{hand_out}: saved while the calibration was still voting (see below): the hand is only "
+                  "partly calibrated", file=sys.stderr)
         if not args.quiet:
             lengths = ", ".join(f"{d} {v:.3f}" for d, v in tracker.digit_scale.items())
             sh = tracker.shape
@@ -322,6 +332,8 @@ def cmd_track(args) -> int:
                   f"{sh.palm_length:.3f} long x {sh.palm_width:.3f} wide, thickness {sh.thickness:.3f} -> {hand_out}")
     if not args.quiet:
         print(tracker.calibration_report())
+        if tracker.calibrating:
+            print(SHORT_TAKE_HINT.format(frames=len(solve.solved_frames)), file=sys.stderr)
         reasons = [(i, r.error) for i, r in zip(solve.solved_frames, solve.results) if r.lost]
         for i, why in reasons[:10]:
             print(f"frame {i} ({take.frame_paths[i].name}) lost: {why}", file=sys.stderr)

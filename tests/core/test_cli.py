@@ -298,3 +298,19 @@ def test_bad_usage_exits_2(argv, capsys):
 def test_help_exits_0(capsys):
     assert main(["track", "--help"]) == 0
     assert "--init-keypoints" in capsys.readouterr().out
+
+
+def test_a_take_shorter_than_the_calibration_says_how_to_give_the_hand(take, tmp_path, capsys):
+    """A 5-frame take ends while the size is still voted on: the console says so and how to
+    give the hand instead, and a hand saved from it is called partly calibrated; with the
+    calibration off nothing is said."""
+    hand = tmp_path / "hand.npz"
+    assert main(["track", str(take), "--out", str(tmp_path / "r.npz"), "--iterations", "5",
+                 "--save-hand", str(hand)]) == 0
+    err = capsys.readouterr().err
+    assert f"the take ({FRAMES} frames) ended before the calibration did" in err
+    assert "--model HAND.npz --size-frames 0" in err
+    assert f"{hand}: saved while the calibration was still voting" in err
+    assert main(["track", str(take), "--out", str(tmp_path / "r2.npz"), "--iterations", "5",
+                 "--model", str(hand), "--size-frames", "0", "--digit-lengths", "0"]) == 0
+    assert "ended before the calibration did" not in capsys.readouterr().err
