@@ -53,7 +53,7 @@ import numpy as np  # noqa: E402
 
 from smd_handcap.eval import other_world  # noqa: E402
 from smd_handcap.eval.overlay import overlay  # noqa: E402
-from smd_handcap.eval.splits import QUICK_SCENES, TakeSpec, check_disjoint, split_specs  # noqa: E402
+from smd_handcap.eval.splits import QUICK_SCENES, TakeSpec, check_disjoint, more_tuning_specs, split_specs  # noqa: E402
 from smd_handcap.io.take import Take  # noqa: E402
 from smd_handcap.model.default_hand import default_hand  # noqa: E402
 from smd_handcap.synth.eval_motions import any_motion_params  # noqa: E402
@@ -244,6 +244,29 @@ def performer_table(split: str, frames: int, scenes, rows: list[dict]) -> list[d
     return [m for _, m in out]
 
 
+def more_table(count: int, frames: int) -> list[dict]:
+    """The further tuning takes (`more_tuning_specs`) from the depth alone: a line each, then
+    the mean, the share of frames under 20 mm and the takes over 20 mm (what a change to the
+    search is judged by: one take per scene is one draw of each scene's search)."""
+    specs = more_tuning_specs(count, frames)
+    print(f"\nMore tuning takes: {len(specs)} x {frames} frames (the tuning split's hands and motions, "
+          f"seeds {specs[0].seed}-{specs[-1].seed}), from the depth alone")
+    print(HEADER)
+    rows = []
+    for spec in specs:
+        m = synthetic_row(eval_take(spec), False, overlay_frames=(0,), tag="more")
+        rows.append(m)
+        print(fmt(f"{spec.scene} {spec.hand} {spec.motion} s{spec.seed}", False, m), flush=True)
+    means = [r["mean_mm"] for r in rows]
+    bad = [f"{s.scene} s{s.seed}" for s, r in zip(specs, rows) if not r["mean_mm"] < 20]
+    print(f"{'  mean over these takes':52s} {'no':5s} {np.nanmean(means):6.1f} "
+          f"{np.mean([r['under20_pct'] for r in rows]):5.1f} {np.nanmean([r['frame0_mm'] for r in rows]):5.1f} "
+          f"{sum(r['lost'] for r in rows):4d} {np.median([r['ms_median'] for r in rows]):6.0f} "
+          f"{np.median([r['ms_p95'] for r in rows]):6.0f}")
+    print(f"  over 20 mm: {len(bad)} of {len(rows)} ({', '.join(bad)})")
+    return rows
+
+
 def split_table(split: str, frames: int, scenes, starts=(False, True)) -> list[dict]:
     specs = split_specs(split, frames, scenes)
     print(f"\n{split} split: {len(specs)} takes x {frames} frames, 320x240, hands "
@@ -408,12 +431,15 @@ def main(argv=None):
                     help="without the tables of the splits tracked with each hand's own proportions given "
                          "and with the hand saved from another take's start pose")
     ap.add_argument("--speed-frames", type=int, default=60, help="frames per take of the speed table (0: none)")
+    ap.add_argument("--more", type=int, default=0, metavar="N",
+                    help="also N further tuning takes from the depth alone (more_tuning_specs; 40: ~5 min)")
     args = ap.parse_args(argv)
     t0 = time.time()
     shutil.rmtree(OVERLAYS, ignore_errors=True)      # this run's overlays only (not an earlier --quick's)
     frames = 5 if args.quick else args.frames
     scenes = QUICK_SCENES if args.quick else SCENES
     check_disjoint(split_specs("tuning"), split_specs("report"))
+    check_disjoint(more_tuning_specs(max(args.more, 1)), split_specs("report"))
     splits = args.splits.split(",")
     if not args.quick:
         floor_table([s for split in splits for s in split_specs(split, frames)])
@@ -422,6 +448,8 @@ def main(argv=None):
         if args.proportions and not args.quick:
             proportions_table(split, frames, scenes, rows)
             performer_table(split, frames, scenes, rows)
+        if split == "tuning" and args.more:
+            more_table(args.more, frames)
     if not args.no_real:
         real_table()
         if not args.quick:

@@ -6,6 +6,9 @@ props and the sensor's draws. The splits share none of them but the scenes: the 
 split has the right WebXR hand, shape seeds 1-3 and takes.py's motions (the benchmark's,
 the tracker was tuned on them); the report split has the left WebXR hand, shape seeds
 11-13, the motions of eval_motions.py and seeds from 100. `check_disjoint` says so.
+`more_tuning_specs` gives further takes of the tuning split's world (its hands and motions,
+other pairings, seeds from MORE_SEED0): one take per scene judges a change by one draw of
+each scene's search, which any change reshuffles; forty judge it by the count.
 """
 from __future__ import annotations
 
@@ -22,6 +25,7 @@ SPLITS = {
                    motions=EVAL_MOTIONS, seed0=100),
 }
 QUICK_SCENES = ("desk_top", "body", "object")
+MORE_SEED0 = 200        # the further tuning takes' seeds (the splits' are 0-9 and 100-109)
 
 
 @dataclass(frozen=True)
@@ -56,6 +60,16 @@ def split_specs(split: str, frames: int = 30, scenes=SCENES) -> list[TakeSpec]:
     hands, motions = cfg["hands"], cfg["motions"]
     return [TakeSpec(split, scene, hands[i % len(hands)], motions[i % len(motions)], cfg["seed0"] + i, frames)
             for i, scene in enumerate(scenes)]
+
+
+def more_tuning_specs(count: int = 40, frames: int = 8, scenes=SCENES) -> list[TakeSpec]:
+    """`count` further takes of the tuning split's hands and motions, scenes in turn, each
+    round of the scenes with the hands shifted one on (over 40 takes each scene meets every
+    hand, and two of the motions), the motions stepped by 7; seeds MORE_SEED0 on."""
+    cfg = SPLITS["tuning"]
+    hands, motions = cfg["hands"], cfg["motions"]
+    return [TakeSpec("tuning", scenes[k % len(scenes)], hands[(k // len(scenes) + k) % len(hands)],
+                     motions[(7 * k + 1) % len(motions)], MORE_SEED0 + k, frames) for k in range(count)]
 
 
 def check_disjoint(a: list[TakeSpec], b: list[TakeSpec]) -> None:

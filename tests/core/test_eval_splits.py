@@ -6,7 +6,7 @@ import pytest
 from smd_handcap.depth.camera import Intrinsics
 from smd_handcap.eval import other_world
 from smd_handcap.eval.overlay import overlay
-from smd_handcap.eval.splits import TakeSpec, check_disjoint, split_specs
+from smd_handcap.eval.splits import SPLITS, TakeSpec, check_disjoint, more_tuning_specs, split_specs
 from smd_handcap.model import kinematics
 from smd_handcap.model.default_hand import default_hand
 from smd_handcap.model.shape import Shape
@@ -23,6 +23,20 @@ def test_splits_disjoint_and_cover_every_scene():
     assert [s.scene for s in tuning] == [s.scene for s in report] == list(SCENES)
     with pytest.raises(ValueError, match="seed"):
         check_disjoint(tuning, [TakeSpec("x", "plain", "webxr:left", "pinch", tuning[0].seed)])
+
+
+def test_more_tuning_takes_are_the_tuning_world_on_other_seeds():
+    """The further tuning takes: the tuning split's hands and motions only, none of the report
+    split's seeds, motions or hand shapes, none of the tuning split's seeds; over 40 takes
+    every scene with every hand."""
+    more, tuning, report = more_tuning_specs(40), split_specs("tuning"), split_specs("report")
+    check_disjoint(more, report)
+    assert {s.seed for s in more}.isdisjoint({s.seed for s in tuning}) and len({s.seed for s in more}) == 40
+    assert {s.hand for s in more} == set(SPLITS["tuning"]["hands"])
+    assert {s.motion for s in more} == set(SPLITS["tuning"]["motions"])
+    for scene in SCENES:
+        assert {s.hand for s in more if s.scene == scene} == set(SPLITS["tuning"]["hands"])
+    assert more_tuning_specs(10) == more[:10]
 
 
 def test_explained_share_and_by_eye():
