@@ -11,8 +11,9 @@ from smd_handcap.model import dofs, kinematics
 from smd_handcap.model.default_hand import default_hand
 from smd_handcap.synth.sensor import SensorModel
 from smd_handcap.track import init
+from smd_handcap.track.calibrating import recentred
 from smd_handcap.track.session import track_take
-from smd_handcap.track.tracker import Tracker, TrackerSettings, recentred
+from smd_handcap.track.tracker import Tracker, TrackerSettings
 
 pytestmark = pytest.mark.slow      # tracks whole takes: left out by `make test-fast`
 
