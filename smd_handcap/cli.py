@@ -22,8 +22,8 @@ PROG = "python -m smd_handcap"
 SHORT_TAKE_HINT = ("the take ({frames} frames) ended before the calibration did: its proportions stay the model's "
                    "where no vote finished. For a short take give the hand instead: "
                    "--model HAND.npz --size-frames 0, with HAND.npz saved by --save-hand from a longer take "
-                   "of the same performer (or a start pose, --init-keypoints, whose keypoints can give the "
-                   "proportions on its frame)")
+                   "of the same performer{start}")
+START_HINT = " (or a start pose, --init-keypoints, whose keypoints can give the proportions on its frame)"
 
 
 class CliError(Exception):
@@ -333,7 +333,10 @@ def cmd_track(args) -> int:
     if not args.quiet:
         print(tracker.calibration_report())
         if tracker.calibrating:
-            print(SHORT_TAKE_HINT.format(frames=len(solve.solved_frames)), file=sys.stderr)
+            print(SHORT_TAKE_HINT.format(frames=len(solve.solved_frames), start=START_HINT if init_kp is None else ""),
+                  file=sys.stderr)
+        if tracker.start_note:
+            print(f"frame {init_frame}: {tracker.start_note}", file=sys.stderr)
         reasons = [(i, r.error) for i, r in zip(solve.solved_frames, solve.results) if r.lost]
         for i, why in reasons[:10]:
             print(f"frame {i} ({take.frame_paths[i].name}) lost: {why}", file=sys.stderr)

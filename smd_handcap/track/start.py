@@ -28,6 +28,7 @@ class StartFromKeypoints:
         its size refitted (`_resize_given`), the keypoints' proportions tried
         (`_check_proportions`), and where the size was refitted the frame solved again at it."""
         p, self._start = self._start, None
+        kp = self._start_keypoints
         self._last_good = p          # a given start that fits badly is recovered from, not
         p, iters, problem = self._solve(depth, p, self.settings.init.iterations, near=True)  # dropped
         fitted = span = self.scale
@@ -44,7 +45,30 @@ class StartFromKeypoints:
             p, more, problem, _ = self._try_start(depth, self._start_keypoints, p, problem,
                                                   self.shape, self.digit_scale, fitted)
             iters += more
+        if problem is not None and kp is not None:
+            p = self._kept_given(problem, p, kp)
         return p, iters, problem
+
+    def _kept_given(self, problem, p, kp):
+        """The start frame's pose: the solved one p, unless it came out lost or ended more than
+        START_KEPT from the start pose's keypoints `kp` (21,3) m; then the pose fitted to the
+        keypoints at the hand's size, and its frame not called lost (`start_note` says so). The
+        user placed the hand there; beside a held cylinder every solve from the true pose left
+        it (26 mm, 45 % of the pixels explained: lost), and the frame had no pose at all. (Not
+        for a start from params: the backward pass's start from the forward pass's last pose.)"""
+        fit = problem.fit_report(p)
+        why = self._lost_reason(fit)
+        off = float(np.linalg.norm(self.keypoints(p) - kp, axis=1).mean())
+        if why is None and off <= START_KEPT:
+            return p
+        q = dofs.constrain(kinematics.fit_to_keypoints(self.model.scaled(self.scale), kp))
+        problem.update_visibility(q)
+        problem.last_fit = problem.fit_report(q)
+        self._start_trusted = True
+        self.start_note = ("the start pose kept as given on its frame: the solve from it "
+                           + (why.replace("track lost: ", "came out lost (", 1) + ")" if why else
+                              f"ended {off * 1000:.0f} mm from it"))
+        return q
 
     def _proportions_from(self, kp: np.ndarray, scale: float):
         """`fit_proportions`' dict of start keypoints `kp (21,3)` m, fitted from size `scale`:

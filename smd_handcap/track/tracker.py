@@ -88,6 +88,8 @@ class Tracker(HandCalibration, StartFromKeypoints):
         self._proportions_given = None       # the start keypoints' proportions until tried on frame 0
         self._proportions_kept = False       # palm and digits from the start keypoints: not calibrated
         self._start_keypoints = None         # (21,3) m the start pose's keypoints, if it was given so
+        self._start_trusted = False          # the start frame's pose is the given one: not lost (start.py)
+        self.start_note: str | None = None   # why the start pose was kept as given, if it was
 
     def _make_optimiser(self):
         s = self.settings
@@ -159,6 +161,8 @@ class Tracker(HandCalibration, StartFromKeypoints):
             return self._lost(t0, "hand not found")
         fit = getattr(problem, "last_fit", None) or problem.fit_report(p)
         why = self._lost_reason(fit)
+        if self._start_trusted:                   # the start pose as given (`_kept_given`)
+            why, self._start_trusted = None, False
         if why is not None and self.params is not None and self.settings.lost.search_again:
             p, fit, why, problem, more = self._search_again(depth, p, fit, why, problem)
             iters += more

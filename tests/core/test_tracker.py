@@ -590,6 +590,32 @@ def test_a_start_size_fitted_to_its_limit_is_not_taken(tmp_path):
     assert SCALE_LIMITS[0] + 0.05 < tracker.scale and tracker.scale == pytest.approx(given)
 
 
+@pytest.mark.slow
+def test_a_start_pose_whose_solve_is_lost_is_kept_as_given(tmp_path):
+    """The same held cylinder, started from the true keypoints: every solve from them leaves
+    the hand for the cylinder and comes out lost (26 mm, 30 % explained); the frame then had no
+    pose (NaN keypoints) and the track went on from a search 37-70 mm off. The start pose is
+    kept as given on its frame (the keypoints' fit, not lost) and the tracker says why."""
+    import json
+    from pathlib import Path
+
+    from smd_handcap.eval.splits import TakeSpec
+    from smd_handcap.synth.scene_takes import write_eval_take
+    assets = Path(__file__).resolve().parents[1] / "assets" / "webxr-generic-hand"
+    path = write_eval_take(tmp_path / "take", TakeSpec("tuning", "object", "webxr:right", "grasp", 4, frames=1),
+                           assets)
+    take, truth = Take.open(path), np.load(path / "gt.npz")["keypoints"][0]
+    eye = np.array(json.loads((path / "start_pose.json").read_text())["keypoints"])
+    tracker = Tracker(default_hand("right"), take.intrinsics)
+    given = tracker.start(init_keypoints=eye)
+    r = tracker.track(take.read(0))
+    assert not r.lost and tracker.start_note.startswith("the start pose kept as given on its frame")
+    assert "came out lost" in tracker.start_note
+    fitted = kinematics.keypoints(tracker.model.scaled(tracker.scale), given)
+    assert np.linalg.norm(r.keypoints - truth, axis=1).mean() < 0.012               # the keypoints' fit
+    assert np.linalg.norm(r.keypoints - fitted, axis=1).mean() < 0.001
+
+
 def test_a_hand_beside_a_nearer_box_is_found_from_the_depth_alone():
     """A box 5 cm nearer the camera than an open hand and 12 cm aside (clutter on a shelf):
     the search's likeliest place is the box (the nearest surface), and the hand, a surface of
