@@ -50,24 +50,22 @@ class StartFromKeypoints:
         return p, iters, problem
 
     def _kept_given(self, problem, p, kp):
-        """The start frame's pose: the solved one p, unless it came out lost or ended more than
-        START_KEPT from the start pose's keypoints `kp` (21,3) m; then the pose fitted to the
-        keypoints at the hand's size, and its frame not called lost (`start_note` says so). The
-        user placed the hand there; beside a held cylinder every solve from the true pose left
-        it (26 mm, 45 % of the pixels explained: lost), and the frame had no pose at all. (Not
-        for a start from params: the backward pass's start from the forward pass's last pose.)"""
-        fit = problem.fit_report(p)
-        why = self._lost_reason(fit)
-        off = float(np.linalg.norm(self.keypoints(p) - kp, axis=1).mean())
-        if why is None and off <= START_KEPT:
+        """The start frame's pose: the solved one p, unless it came out lost; then the pose
+        fitted to the start keypoints `kp` (21,3) m at the hand's size, its frame not called
+        lost (`start_note` says so). The user placed the hand there: beside a held cylinder
+        every solve from the true pose left it (26 mm, 30 % of the pixels explained: lost), and
+        the frame had no pose at all. A solve that fits is kept however far it moved (a rough
+        pose, an animator's, is there to be refined). Not for a start from params (the backward
+        pass's, from the forward pass's last pose)."""
+        why = self._lost_reason(problem.fit_report(p))
+        if why is None:
             return p
         q = dofs.constrain(kinematics.fit_to_keypoints(self.model.scaled(self.scale), kp))
         problem.update_visibility(q)
         problem.last_fit = problem.fit_report(q)
         self._start_trusted = True
-        self.start_note = ("the start pose kept as given on its frame: the solve from it "
-                           + (why.replace("track lost: ", "came out lost (", 1) + ")" if why else
-                              f"ended {off * 1000:.0f} mm from it"))
+        self.start_note = ("the start pose kept as given on its frame: the solve from it came out lost ("
+                           + why.removeprefix("track lost: ") + ")")
         return q
 
     def _proportions_from(self, kp: np.ndarray, scale: float):
