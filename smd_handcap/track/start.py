@@ -52,17 +52,23 @@ class StartFromKeypoints:
     def _kept_given(self, problem, p, kp):
         """The start frame's pose: the solved one p, unless it came out lost; then the pose
         fitted to the start keypoints `kp` (21,3) m at the hand's size, its frame not called
-        lost (`start_note` says so). The user placed the hand there: beside a held cylinder
-        every solve from the true pose left it (26 mm, 30 % of the pixels explained: lost), and
-        the frame had no pose at all. A solve that fits is kept however far it moved (a rough
-        pose, an animator's, is there to be refined). Not for a start from params (the backward
-        pass's, from the forward pass's last pose)."""
+        lost (`start_note` says so), if that pose lies on the frame's surface (its model on
+        hand pixels as a frame not lost has it, `lost.coverage`). The user placed the hand
+        there: beside a held cylinder every solve from the true pose left it (26 mm, 30 % of
+        the pixels explained: lost), and the frame had no pose at all. A solve that fits is
+        kept however far it moved (a rough pose, an animator's, is there to be refined), and a
+        start off the hand (a rig left where it was) is lost as before. Not for a start from
+        params (the backward pass's, from the forward pass's last pose)."""
         why = self._lost_reason(problem.fit_report(p))
         if why is None:
             return p
         q = dofs.constrain(kinematics.fit_to_keypoints(self.model.scaled(self.scale), kp))
         problem.update_visibility(q)
-        problem.last_fit = problem.fit_report(q)
+        fit = problem.fit_report(q)
+        if fit.coverage < self.settings.lost.coverage:
+            problem.update_visibility(p)
+            return p
+        problem.last_fit = fit
         self._start_trusted = True
         self.start_note = ("the start pose kept as given on its frame: the solve from it came out lost ("
                            + why.removeprefix("track lost: ") + ")")

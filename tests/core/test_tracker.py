@@ -614,6 +614,10 @@ def test_a_start_pose_whose_solve_is_lost_is_kept_as_given(tmp_path):
     fitted = kinematics.keypoints(tracker.model.scaled(tracker.scale), given)
     assert np.linalg.norm(r.keypoints - truth, axis=1).mean() < 0.012               # the keypoints' fit
     assert np.linalg.norm(r.keypoints - fitted, axis=1).mean() < 0.001
+    # a start off the hand (a rig left 15 cm aside) is not kept: its frame lost as before
+    off = Tracker(default_hand("right"), take.intrinsics)
+    off.start(init_keypoints=eye + [0.15, 0.0, 0.0])
+    assert off.track(take.read(0)).lost and off.start_note is None
 
 
 def test_a_hand_beside_a_nearer_box_is_found_from_the_depth_alone():
