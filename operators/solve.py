@@ -273,7 +273,13 @@ class SolveJob:
         frame = step.index + self.offset
         if step.direction == "forward" and step.result.lost and step.result.error:
             self.notes.append(f"frame {frame}: {step.result.error}")
+        if step.direction == "forward" and self.tracker.start_note and len(self.solve.ahead) == 1:
+            self.notes.append(f"frame {frame}: {self.tracker.start_note}")    # the rig's pose kept
         return frame
+
+    def calibration(self) -> str:
+        """What the solve's calibration found, or why it found nothing (the console's line)."""
+        return self.tracker.calibration_report()
 
     def store(self):
         if self.done:
@@ -350,6 +356,7 @@ class SMDHAND_OT_solve(bpy.types.Operator):
 
     _timer = None
     _job = None
+    _notes_shown = 0            # the job's notes reported when it started
 
     @classmethod
     def poll(cls, context):
@@ -391,6 +398,7 @@ class SMDHAND_OT_solve(bpy.types.Operator):
             self.report({'WARNING'}, note)
         self._set_status(context, job.summary(), 1.0)
         self.report({'INFO'}, job.summary())
+        self.report({'INFO'}, job.calibration())
         return {'FINISHED'}
 
     def invoke(self, context, event):
@@ -403,6 +411,7 @@ class SMDHAND_OT_solve(bpy.types.Operator):
             return {'CANCELLED'}
         for note in self._job.notes:
             self.report({'WARNING'}, note)
+        self._notes_shown = len(self._job.notes)
         wm = context.window_manager
         wm.progress_begin(0, self._job.total)
         self._timer = wm.event_timer_add(0.01, window=context.window)
@@ -456,7 +465,11 @@ class SMDHAND_OT_solve(bpy.types.Operator):
             context.workspace.status_text_set(None)
         msg = job.summary(stopped)
         self._set_status(context, msg, job.steps_done / max(job.total, 1), status_bar=False)
+        for note in job.notes[self._notes_shown:][:3]:     # those of the frames solved
+            self.report({'WARNING'}, note)
         self.report({'WARNING' if stopped else 'INFO'}, msg)
+        if job.done:
+            self.report({'INFO'}, job.calibration())
         return {'FINISHED'} if job.done else {'CANCELLED'}
 
     @staticmethod

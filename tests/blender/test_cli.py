@@ -92,6 +92,7 @@ def test_solve_both_ways_keeps_the_mean_of_two_passes(scene, ext, synth_take):
     assert both["params"].shape == (FRAMES, 26)
     assert np.abs(both["params"][:, 6:] - ahead[:, 6:]).max() > 1e-6
     assert "both ways" in job.summary() and len(forward.done) == FRAMES
+    assert job.calibration().startswith("hand size")           # what the operator reports at the end
     # the forward pass half the frame's iterations, the backward pass fewer (two_pass.py),
     # the caller's settings as they were
     assert job.tracker.settings.solve.iterations == 5 and job.solve.backward.settings.solve.iterations == 3
