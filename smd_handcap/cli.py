@@ -32,7 +32,6 @@ class CliError(Exception):
 
 # ----- argument types ----------------------------------------------------------------------
 
-
 def _whole_number(text: str, least: int) -> int:
     try:
         v = int(text)

@@ -59,10 +59,12 @@ class StartFromKeypoints:
         kept however far it moved (a rough pose, an animator's, is there to be refined), and a
         start off the hand (a rig left where it was) is lost as before. Not for a start from
         params (the backward pass's, from the forward pass's last pose)."""
-        why = self._lost_reason(problem.fit_report(p))
+        # (the fit the tracker then judges the frame by: its last one, made at p if at all)
+        problem.last_fit = solved = getattr(problem, "last_fit", None) or problem.fit_report(p)
+        why = self._lost_reason(solved)
         if why is None:
             return p
-        q = dofs.constrain(kinematics.fit_to_keypoints(self.model.scaled(self.scale), kp))
+        q = self._pose_on(kp)
         problem.update_visibility(q)
         fit = problem.fit_report(q)
         if fit.coverage < self.settings.lost.coverage:
@@ -73,6 +75,10 @@ class StartFromKeypoints:
         self.start_note = ("the start pose kept as given on its frame: the solve from it came out lost ("
                            + why.removeprefix("track lost: ") + ")")
         return q
+
+    def _pose_on(self, kp: np.ndarray) -> np.ndarray:
+        """(26,) the pose that puts the hand, at its current size, on keypoints `kp (21,3)` m."""
+        return dofs.constrain(kinematics.fit_to_keypoints(self.model.scaled(self.scale), kp))
 
     def _proportions_from(self, kp: np.ndarray, scale: float):
         """`fit_proportions`' dict of start keypoints `kp (21,3)` m, fitted from size `scale`:
@@ -111,7 +117,7 @@ class StartFromKeypoints:
         self._set_digit_scale(dict(digit_scale))
         self.scale = float(scale)
         self.opt.reset()
-        q0 = dofs.constrain(kinematics.fit_to_keypoints(self.model.scaled(self.scale), kp))
+        q0 = self._pose_on(kp)
         self._calibration_paused = True           # (the frame votes once, on the pose kept)
         q, iters, theirs = self._solve(depth, q0, self.settings.init.iterations, near=True)
         self._calibration_paused = False
