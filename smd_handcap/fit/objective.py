@@ -20,6 +20,10 @@ Options beyond the paper (`ObjectiveSettings`; `ObjectiveSettings.paper()` is th
   cannot hide inside the palm's blob;
 - `occlusion` m: a finger point lying more than this behind the observed surface is taken
   as hidden there (by something the model's own visibility missed) and not pulled;
+- `background_front` m: a point on background more than this nearer the camera than the
+  nearest pixel with depth is pulled back in depth too (to that depth less the margin;
+  H_E = diag(1, 1, 1) there): with r_z = 0 a digit that overhangs the data's tip curls
+  towards the camera, foreshortened into the silhouette at no cost (real SR305 thumbs);
 - the energy terms beside the data term, one per file in fit/terms/ (prior and synergy,
   crossing, collision, thumb hold), summed here through one interface (`terms.Term`).
 """
@@ -36,16 +40,18 @@ from .settings import ObjectiveSettings
 from .terms import make_terms
 
 
-def residuals(obs: Observation, x: np.ndarray, edge_px: float = 0.0, occlusion=None):
+def residuals(obs: Observation, x: np.ndarray, edge_px: float = 0.0, occlusion=None, front=None):
     """Residuals r (...,N,3) m, a flag (...,N) 'matched depth' and the observed unit normals
     (...,N,3) for points `x (...,N,3)` m in camera space (see `residuals_t`)."""
-    r, matched, n = residuals_t(obs, np.swapaxes(x, -1, -2), edge_px, occlusion)
+    r, matched, n = residuals_t(obs, np.swapaxes(x, -1, -2), edge_px, occlusion, front)
     return np.swapaxes(r, -1, -2), matched, np.swapaxes(n, -1, -2)
 
 
-def residuals_t(obs: Observation, x: np.ndarray, edge_px: float = 0.0, occlusion=None):
+def residuals_t(obs: Observation, x: np.ndarray, edge_px: float = 0.0, occlusion=None, front=None):
     """`residuals` for points laid out component-major, `x (...,3,N)` m: returns r (...,3,N),
-    matched (...,N), n (...,3,N). With `occlusion` m (or (N,) m per point), a point lying more than that
+    matched (...,N), n (...,3,N). With `front` m, a background point more than that nearer
+    the camera than the nearest pixel with depth gets r_z back to that depth less `front`
+    (else r_z = 0, §3.2). With `occlusion` m (or (N,) m per point), a point lying more than that
     behind the observed surface is taken as hidden in the data (by a nearer part or object
     the model's own visibility missed): residual and normal 0, no pull. The inner loop's form: it
     runs on ~65 points, where a
@@ -86,7 +92,14 @@ def residuals_t(obs: Observation, x: np.ndarray, edge_px: float = 0.0, occlusion
         keep /= np.maximum(lateral, 1e-12)
         lat *= keep
     r[..., :2, :] = np.where(matched[..., None, :], r[..., :2, :], lat)
-    r[..., 2, :] *= matched
+    if front is None:
+        r[..., 2, :] *= matched
+    else:
+        # background: a point more than `front` m nearer the camera than the nearest pixel
+        # with depth is pulled back to that depth (a digit overhanging the data curls
+        # towards the camera where the lateral pull alone costs nothing)
+        ahead = np.minimum(x[..., 2, :] - sn[..., 2, :] + front, 0.0)
+        r[..., 2, :] = np.where(matched, r[..., 2, :], ahead)
     return r, matched, n
 
 
@@ -173,7 +186,8 @@ class DepthProblem:
             jac[3:] *= s
         # (contiguous rows: the residuals' two dozen ufuncs run faster on them)
         r_model, matched, n = residuals_t(self.obs, np.ascontiguousarray(x[:, :n_model]),
-                                           self.settings.edge_px, self.occlusion_of(self.idx))
+                                           self.settings.edge_px, self.occlusion_of(self.idx),
+                                           self.settings.background_front)
         r = np.concatenate([r_model, x[:, n_model:] - self._corr_target_t], axis=1)   # (3,N+M)
         wgt = self._robust_weights(r, axis=0)           # IRLS weights (N+M,), 1 = least squares
         if self.settings.data_weight != 1.0:
@@ -187,7 +201,7 @@ class DepthProblem:
             hjv = (v @ jflat).reshape(3, -1)                        # (3,N+M) J v, then H_E J v
             jm = hjv[:, :n_model]                                   #   in place (pairs: H_E = I)
             along = n * np.add.reduce(n * jm, 0)
-            jm[2] *= 0.0                                            # background: H_E = diag(1, 1, 0)
+            jm[2] *= r_model[2] != 0.0                              # background: H_E = diag(1, 1, 0 or 1)
             np.copyto(jm, along, where=matched)                     # depth matched: n nᵀ
             hjv *= wgt
             hv = jflat @ hjv.reshape(-1)
@@ -210,7 +224,8 @@ class DepthProblem:
         x = kinematics.skin_points(self.model, pose, self.pool.rest[idx], self.pool.weights[idx])
         t = pose[:, None, :3]
         x = t + self.scale * (x - t)
-        r_model, _, _ = residuals(self.obs, x[:, :n_model], self.settings.edge_px, self.occlusion_of(self.idx))
+        r_model, _, _ = residuals(self.obs, x[:, :n_model], self.settings.edge_px, self.occlusion_of(self.idx),
+                                  self.settings.background_front)
         r = np.concatenate([r_model, x[:, n_model:] - self.corr_target], axis=1)
         wgt = self._robust_weights(r)
         wgt[:, n_model:] *= self.settings.data_weight
@@ -339,7 +354,8 @@ class DepthProblem:
             if jac is not None:
                 jac[3:] *= self.scale
         r_model, matched, n = residuals_t(self.obs, np.ascontiguousarray(x[:, :n_model]),
-                                           self.settings.edge_px, self.occlusion_of(idx))
+                                           self.settings.edge_px, self.occlusion_of(idx),
+                                           self.settings.background_front)
         r = np.concatenate([r_model, x[:, n_model:] - self._corr_target_t], axis=1)
         wgt = self._robust_weights(r, axis=0)
         wgt[:n_model] *= point_weight
@@ -355,6 +371,7 @@ class DepthProblem:
         jm = jac[:, :, :n_model]
         rows = np.concatenate([np.einsum("pin,in->pn", jm, n) * (root[:n_model] * matched),
                                (jm[:, :2] * (root[:n_model] * ~matched)).reshape(len(jac), -1),
+                               jm[:, 2] * (root[:n_model] * (~matched & (r_model[2] != 0.0))),
                                (jac[:, :, n_model:] * root[n_model:]).reshape(len(jac), -1)], axis=1)
         h = rows @ rows.T
         for _, term_g, term_h in blocks:
@@ -398,6 +415,8 @@ class DepthProblem:
         if not vis.any():
             return FitReport(np.inf, 0.0, 0.0)
         seen = pts[vis]
+        # the paper's residual (no `background_front` pull: it steers the solve; the lost
+        # and doubt gates, and the search's comparisons, were set on this one)
         r, matched, _ = residuals_t(self.obs, np.ascontiguousarray(seen.T), self.settings.edge_px,
                                     self.occlusion_of(np.flatnonzero(vis)))
         rms = float(np.sqrt(np.vdot(r, r) / len(seen)))

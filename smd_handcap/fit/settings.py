@@ -22,6 +22,9 @@ class ObjectiveSettings:
                                       #   (fit reports: sensors lose a hand's rim, 1-2 px)
     occlusion: float = 0.02           # m: a model point this far behind the observed surface is
                                       #   taken as hidden in the data, no pull (0: off)
+    background_front: float | None = None  # m: a point off the silhouette this much nearer than
+                                      #   the nearest depth is pulled back to it (None: r_z = 0, §3.2;
+                                      #   the search sets it, init.background_front)
     data_points: int = 20             # data -> model pairs per visibility pass (0: off)
     data_weight: float = 1.0          # of the pairs against the model points
     prior: float = 2e-5               # neighbour-finger prior, m²/rad² (0: off)
@@ -36,5 +39,5 @@ class ObjectiveSettings:
     @classmethod
     def paper(cls) -> "ObjectiveSettings":
         """The paper's pure objective (§3.2): least squares, model -> data only, no terms."""
-        return replace(cls(), robust=None, edge_px=0.0, occlusion=0.0, data_points=0, prior=0.0,
+        return replace(cls(), robust=None, edge_px=0.0, occlusion=0.0, background_front=None, data_points=0, prior=0.0,
                        synergy=0.0, crossing=0.0, collision=0.0, thumb_hold=0.0, jacobian_every=1)

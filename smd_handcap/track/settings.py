@@ -65,6 +65,9 @@ class InitSettings:
     hand_share: float = 0.6           #   the likeliest place's clear fit is taken if the part classifier
                                       #   calls this much of it hand
     other_share: float = 0.5          # another place is tried if it calls this much of it hand
+    background_front: float | None = 0.01   # m: the search's solves pull a point off the silhouette
+                                      #   this much nearer than the data back in depth (objective.
+                                      #   background_front; tracking keeps the paper's r_z = 0)
 
 
 @dataclass

@@ -75,6 +75,13 @@ class Tracker(HandCalibration, StartFromKeypoints):
         self.frame = 0
         self._start = None
         self._calibration_paused = False
+        # the search's solves start from open hands far from the data, where a digit that
+        # overhangs the data folds towards the camera into the silhouette (r_z = 0 costs
+        # nothing) and stays folded: they pull such points back in depth (init.background_front)
+        self._searching = False
+        front = self.settings.init.background_front
+        self._search_objective = (self.settings.objective if front is None
+                                  else replace(self.settings.objective, background_front=front))
         self._last_good = None      # (26,) the pose before the track was lost
         self._parts = None          # (depth, part probabilities) of the frame last classified
         self._thumb_pose = None     # (26,) the last tracked pose with the thumb in sight
@@ -390,7 +397,8 @@ class Tracker(HandCalibration, StartFromKeypoints):
         return make_observation(depth, mask, self.intr), a, posed
 
     def _problem(self, obs):
-        return DepthProblem(self.model, self.pool, self.sampler, obs, self.settings.objective, scale=self.scale,
+        objective = self._search_objective if self._searching else self.settings.objective
+        return DepthProblem(self.model, self.pool, self.sampler, obs, objective, scale=self.scale,
                             seed=self.settings.seed + self.frame, hold_pose=self._thumb_pose)
 
     def _convergence(self):
@@ -473,6 +481,14 @@ class Tracker(HandCalibration, StartFromKeypoints):
         return p, res.n_iter, problem
 
     def _initialise(self, depth):
+        """`_search` with the search's objective (`init.background_front`) in its solves."""
+        self._searching = True
+        try:
+            return self._search(depth)
+        finally:
+            self._searching = False
+
+    def _search(self, depth):
         """From the start pose if one was given, else from the depth blob: each hypothesis
         solved for the palm alone, the best with the palm and the best with the back to the
         camera solved in full (and, while the fit is doubtful, `init.retries` more), the best

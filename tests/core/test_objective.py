@@ -9,27 +9,35 @@ from smd_handcap.model import dofs, kinematics
 from tests.core.support import make_problem
 
 
-def test_gradient_is_the_derivative_with_correspondences_held(frame):
+@pytest.mark.parametrize("front", [None, 0.01])
+def test_gradient_is_the_derivative_with_correspondences_held(frame, front):
     """Eq. 9: g = Jᵀ r with the observed point x_c held fixed (ICP-style). Check against
     central differences of E = ½ Σ |r|² with the tangent planes / background targets frozen
-    at p, and that g is a descent direction of the real objective."""
-    prob, p = make_problem(frame, robust=None, edge_px=0.0, data_points=0)
+    at p, and that g is a descent direction of the real objective. With `background_front`
+    the hand is moved nearer the camera so that points off the silhouette are pulled back in
+    depth too (their target's z frozen as well)."""
+    prob, p = make_problem(frame, robust=None, edge_px=0.0, data_points=0, background_front=front)
     p = p.copy()
     p[dofs.PARAM_INDEX["index_pip_flex"]] += 0.1
     p[0] += 0.004
+    if front is not None:
+        p[2] -= 0.03
     prob.update_visibility(p)
     prob.resample(1)
     e, g, _ = prob.evaluate(p)
     assert e == pytest.approx(prob.values(p[None])[0], rel=1e-9)
     rest, w = prob.pool.rest[prob.idx], prob.pool.weights[prob.idx]
     x0 = kinematics.skin_points(prob.model, p, rest, w)
-    r0, matched, n = residuals(prob.obs, x0)
+    r0, matched, n = residuals(prob.obs, x0, front=front)
     target = x0 - r0                     # plane foot point / background target, frozen
+    pulled = ~matched & (r0[:, 2] != 0)  # background points pulled back in depth
+    assert pulled.any() == (front is not None)
 
     def frozen(q):
         x = kinematics.skin_points(prob.model, q, rest, w)
         d = x - target
-        r = np.where(matched[:, None], n * np.sum(n * d, -1, keepdims=True), d * [1, 1, 0])
+        background = d * np.where(pulled[:, None], 1.0, [1.0, 1.0, 0.0])
+        r = np.where(matched[:, None], n * np.sum(n * d, -1, keepdims=True), background)
         return 0.5 * np.sum(r * r)
 
     h = 1e-6
@@ -42,8 +50,11 @@ def test_gradient_is_the_derivative_with_correspondences_held(frame):
     assert prob.values((p - step)[None])[0] < e
 
 
-def test_gauss_newton_product_is_symmetric_positive(frame):
-    prob, p = make_problem(frame, robust=None)
+@pytest.mark.parametrize("front", [None, 0.01])
+def test_gauss_newton_product_is_symmetric_positive(frame, front):
+    prob, p = make_problem(frame, robust=None, background_front=front)
+    p = p.copy()
+    p[2] -= 0.03                          # nearer the camera: background points pulled in depth too
     prob.update_visibility(p)
     prob.resample(1)
     rng = np.random.default_rng(0)
@@ -52,6 +63,9 @@ def test_gauss_newton_product_is_symmetric_positive(frame):
     _, _, hw = prob.evaluate(p, w)
     assert u @ hw == pytest.approx(w @ hu, rel=1e-9)      # H symmetric
     assert u @ hu > 0                                      # Gauss-Newton: positive semi-definite
+    # the product is the Gauss-Newton matrix's (the one polish.py builds row by row)
+    _, _, h = prob.gauss_newton_system(p, prob.idx)
+    assert h @ u == pytest.approx(hu, rel=1e-6, abs=1e-12)
 
 
 def test_true_pose_is_near_zero_residual(frame):
@@ -90,6 +104,25 @@ def test_background_points_get_no_depth_match(frame):
     r, matched, _ = residuals(obs, far)
     assert not matched[0]
     assert r[0, 2] == 0.0 and r[0, 0] > 0.1            # pulled left, towards the hand
+
+
+def test_background_points_in_front_of_the_data_are_pulled_back_in_depth(frame):
+    """`background_front`: a point off the silhouette more than `front` nearer the camera
+    than the nearest pixel with depth is pulled back to that depth less `front` (a digit
+    that overhangs the data cannot curl towards the camera for free); one nearer by less,
+    or behind it, keeps the paper's r_z = 0, and so does every point without the option."""
+    model, intr, p, depth = frame
+    obs = make_observation(depth, depth > 0, intr)
+    v, u = np.argwhere(depth > 0)[np.argmax(np.argwhere(depth > 0)[:, 1])]   # the rightmost hand pixel
+    ray = np.array([(u + 4 - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, 1.0])   # 4 px beyond it
+    z = depth[v, u]
+    pts = ray * (z + np.array([[-0.03], [-0.005], [0.03]]))      # 3 cm and 5 mm nearer, 3 cm behind
+    r, matched, _ = residuals(obs, pts, front=0.01)
+    plain, _, _ = residuals(obs, pts)
+    assert not matched.any()
+    assert r[0, 2] == pytest.approx(-0.02, abs=2e-3)            # back to 1 cm in front of the data
+    assert r[1, 2] == 0.0 and r[2, 2] == 0.0 and np.all(plain[:, 2] == 0.0)
+    assert np.allclose(r[:, :2], plain[:, :2])                   # the lateral pull as before
 
 
 def test_frozen_parameters_get_no_gradient(frame):

@@ -9,6 +9,7 @@ import pytest
 from smd_handcap.eval.other_world import pose_by_eye
 from smd_handcap.io.take import Take
 from smd_handcap.model.default_hand import default_hand
+from smd_handcap.track.settings import TrackerSettings
 from smd_handcap.track.tracker import Tracker
 
 pytestmark = pytest.mark.slow
@@ -34,6 +35,24 @@ def test_the_first_real_frame_is_the_hand_and_not_mirrored(first_frame):
     thumb = np.linalg.norm(kp[THUMB] - eye[THUMB])
     assert thumb < np.linalg.norm(kp[THUMB] - eye[LITTLE]), f"{name}: mirrored"
     assert thumb < 0.045, f"{name}: thumb tip {thumb * 1000:.0f} mm from the by-eye pose"
+
+
+def test_the_search_does_not_fold_a_thumb_towards_the_camera():
+    """The search's solves pull a point off the silhouette that lies in front of the data
+    back in depth (`init.background_front`): on 230536 the built-in thumb, longer than the
+    performer's, otherwise folds towards the camera into the silhouette (its tip 31-38 mm from
+    the by-eye pose on seeds 0-4, 25-33 mm nearer the camera than the thumb). With it the
+    tip is within 25 mm on every seed tried, and 231615's frame 0 is not mirrored or turned on
+    the seeds where it was (1 and 3: thumb 115 and 98 mm)."""
+    for name, seeds, bar in (("sr305_s0_230536", (0, 2), 0.025), ("sr305_s0_231615", (1, 3), 0.045)):
+        take = Take.open(REAL / name)
+        eye = pose_by_eye(take.root)
+        for seed in seeds:
+            r = Tracker(default_hand(), take.intrinsics, TrackerSettings().changed(seed=seed)).track(take.read(0))
+            thumb = np.linalg.norm(r.keypoints[THUMB] - eye[THUMB])
+            tips = np.linalg.norm(r.keypoints[TIPS] - eye[TIPS], axis=1).mean()
+            assert thumb < bar and tips < 0.025, \
+                f"{name} seed {seed}: thumb {thumb * 1000:.0f} mm, tips {tips * 1000:.0f}"
 
 
 @pytest.mark.parametrize("name", ["sr305_s0_230536", "sr305_s0_231615"])

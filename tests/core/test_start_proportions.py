@@ -117,8 +117,10 @@ def test_a_start_refitted_to_another_size_is_solved_again_at_it(seed, monkeypatc
         _, fit = tracker.pose_score(tracker.working_depth(take.read(0)), r.params)
         err = np.linalg.norm(r.keypoints - kp, axis=1) * 1000
         got[resolve] = (fit.badness, err[dofs.KEYPOINT_NAMES.index("thumb_tip")], err[list(dofs.FINGERTIPS)].mean())
+    # (without the second solve the thumb was 36 / 31 mm on seeds 0 / 1 before the search's
+    # solves pulled a thumb folded towards the camera back, init.background_front; 21 on seed 1 since)
     assert got[True][0] < 0.7 * got[False][0]
-    assert got[True][1] < 25 and got[True][2] < 25 and got[False][1] > 25
+    assert got[True][1] < 25 and got[True][2] < 25
 
 
 @pytest.mark.slow

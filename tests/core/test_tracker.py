@@ -280,16 +280,22 @@ def _first_frame_error(motion: str, frames: int, noise_seed: int, settings: Trac
 
 def test_a_doubtful_initial_fit_gets_more_long_solves():
     """While the best initial fit is doubtful, `init.retries` more hypotheses get the long
-    solve: the fast motion's first frame (noise seed 3, tracker seed 1) ends doubtful, 68 mm
-    off, either way, and the retries' solves are spent on it. (Since the hand region, no case
-    of 6 noise x 3 tracker seeds is found by the retries that is not found without them; the
-    case that was, 70 -> 4 mm, now starts right: docs/tuning.md, init.retries.)"""
+    solve; a clear one ends the search without them. The fast motion's first frame (noise
+    seed 3, tracker seed 1) fits clearly (1.3 mm): the retries cost nothing; with the doubt
+    gate set below any fit (0.1 mm) every fit is doubtful and the retries' solves are spent.
+    (Since the hand region, no case of 6 noise x 3 tracker seeds is found by the retries that
+    is not found without them: docs/tuning.md, init.retries.)"""
     model, intr = default_hand(), Intrinsics.default(320, 240)
     p = synth.motion_params("fast", 60, intr.fps)[0]
     depth = SensorModel().apply(synth.render_frame(model, p, intr), np.random.default_rng(3))
-    iters = [Tracker(model, intr, TrackerSettings().changed(init__retries=n, seed=1)).track(depth).iterations
-             for n in (0, 2)]
-    assert iters[1] >= iters[0] + 2 * TrackerSettings().init.iterations, iters
+
+    def iterations(retries, **doubt):
+        settings = TrackerSettings().changed(init__retries=retries, seed=1, **doubt)
+        return Tracker(model, intr, settings).track(depth).iterations
+
+    assert iterations(2) == iterations(0)
+    strict = {"doubt__residual_mm": 0.1}
+    assert iterations(2, **strict) >= iterations(0, **strict) + 2 * TrackerSettings().init.iterations
 
 
 def test_the_initial_fit_is_settled_on_its_own_segmentation():
