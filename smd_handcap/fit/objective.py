@@ -95,9 +95,7 @@ def residuals_t(obs: Observation, x: np.ndarray, edge_px: float = 0.0, occlusion
     if front is None:
         r[..., 2, :] *= matched
     else:
-        # background: a point more than `front` m nearer the camera than the nearest pixel
-        # with depth is pulled back to that depth (a digit overhanging the data curls
-        # towards the camera where the lateral pull alone costs nothing)
+        # (a digit overhanging the data folds towards the camera where r_z = 0 costs nothing)
         ahead = np.minimum(x[..., 2, :] - sn[..., 2, :] + front, 0.0)
         r[..., 2, :] = np.where(matched, r[..., 2, :], ahead)
     return r, matched, n
