@@ -1,7 +1,9 @@
 """Golden tracking: a few takes x tracker seeds solved as the CLI and the Blender solve do,
 their params, keypoints and lost flags compared to the bit with what was recorded before the
 structure refactor (tests/golden/tracking.npz). A change that means to move results records
-them anew (`python -m tests.core.test_golden`) and says why in its commit."""
+them anew (`python -m tests.core.test_golden`) and says why in its commit. Record them as
+`make test` runs, with the machine's BLAS threads (OPENBLAS_NUM_THREADS unset): one thread
+rounds differently in the 6th digit, and the results are compared to the bit."""
 from pathlib import Path
 
 import numpy as np
