@@ -21,12 +21,16 @@ demo: venv
 	$(PY) -m smd_handcap score $(DEMO) build/demo_result.npz
 	$(PY) -m smd_handcap bake $(DEMO) --result build/demo_result.npz --save build/demo.blend --export build/demo.fbx --force
 
+# one BLAS thread, as `python -m smd_handcap` runs: the golden results are compared to the bit,
+# and another thread count rounds differently (set here: bpy imports NumPy before any conftest)
+BLAS1 := OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
+
 test: venv
-	$(PY) -m pytest -q tests
+	$(BLAS1) $(PY) -m pytest -q tests
 
 # the core's unit tests, no bpy and no whole-take tracking (under a minute)
 test-fast: venv
-	$(PY) -m pytest -q tests -m "not slow and not blender"
+	$(BLAS1) $(PY) -m pytest -q tests -m "not slow and not blender"
 
 lint: venv
 	.venv/bin/ruff check .

@@ -1,19 +1,26 @@
 """Golden tracking: a few takes x tracker seeds solved as the CLI and the Blender solve do,
 their params, keypoints and lost flags compared to the bit with what was recorded before the
 structure refactor (tests/golden/tracking.npz). A change that means to move results records
-them anew (`python -m tests.core.test_golden`) and says why in its commit. Record them as
-`make test` runs, with the machine's BLAS threads (OPENBLAS_NUM_THREADS unset): one thread
-rounds differently in the 6th digit, and the results are compared to the bit."""
-from pathlib import Path
+them anew (`python -m tests.core.test_golden`) and says why in its commit. On one BLAS thread,
+as the CLI runs and `make test` sets (another thread count rounds differently in the 6th
+digit, and the results are compared to the bit).
+"""
+import os
 
-import numpy as np
-import pytest
+if __name__ == "__main__":          # recording: one BLAS thread, set before NumPy is imported
+    for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(_var, "1")
 
-from smd_handcap import synth
-from smd_handcap.io.take import Take
-from smd_handcap.model.default_hand import default_hand
-from smd_handcap.track.session import track_take, track_take_both_ways
-from smd_handcap.track.settings import TrackerSettings
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from smd_handcap import synth  # noqa: E402
+from smd_handcap.io.take import Take  # noqa: E402
+from smd_handcap.model.default_hand import default_hand  # noqa: E402
+from smd_handcap.track.session import track_take, track_take_both_ways  # noqa: E402
+from smd_handcap.track.settings import TrackerSettings  # noqa: E402
 
 pytestmark = pytest.mark.slow      # tracks whole takes: left out by `make test-fast`
 
@@ -51,6 +58,9 @@ def solve_case(root: Path, name: str) -> dict:
 
 @pytest.fixture(scope="module")
 def golden():
+    if os.environ.get("OPENBLAS_NUM_THREADS") != "1":
+        pytest.fail("the golden results are one BLAS thread's: run `make test`, or set OPENBLAS_NUM_THREADS=1 "
+                    "before Python starts (bpy imports NumPy before any conftest could)")
     if not GOLDEN.exists():
         pytest.fail(f"{GOLDEN} missing: record it with `python -m tests.core.test_golden`")
     return np.load(GOLDEN)
