@@ -22,7 +22,7 @@ demo: venv
 	$(PY) -m smd_handcap bake $(DEMO) --result build/demo_result.npz --save build/demo.blend --export build/demo.fbx --force
 
 # one BLAS thread, as `python -m smd_handcap` runs: the golden results are compared to the bit,
-# and another thread count rounds differently (set here: bpy imports NumPy before any conftest)
+# and another thread count rounds differently (set here: NumPy is loaded before any conftest runs)
 BLAS1 := OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 
 test: venv

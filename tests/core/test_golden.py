@@ -60,7 +60,7 @@ def solve_case(root: Path, name: str) -> dict:
 def golden():
     if os.environ.get("OPENBLAS_NUM_THREADS") != "1":
         pytest.fail("the golden results are one BLAS thread's: run `make test`, or set OPENBLAS_NUM_THREADS=1 "
-                    "before Python starts (bpy imports NumPy before any conftest could)")
+                    "before Python starts (NumPy is loaded before any conftest runs)")
     if not GOLDEN.exists():
         pytest.fail(f"{GOLDEN} missing: record it with `python -m tests.core.test_golden`")
     return np.load(GOLDEN)
