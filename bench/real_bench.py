@@ -257,12 +257,8 @@ def more_table(count: int, frames: int) -> list[dict]:
         m = synthetic_row(eval_take(spec), False, overlay_frames=(0,), tag="more")
         rows.append(m)
         print(fmt(f"{spec.scene} {spec.hand} {spec.motion} s{spec.seed}", False, m), flush=True)
-    means = [r["mean_mm"] for r in rows]
     bad = [f"{s.scene} s{s.seed}" for s, r in zip(specs, rows) if not r["mean_mm"] < 20]
-    print(f"{'  mean over these takes':52s} {'no':5s} {np.nanmean(means):6.1f} "
-          f"{np.mean([r['under20_pct'] for r in rows]):5.1f} {np.nanmean([r['frame0_mm'] for r in rows]):5.1f} "
-          f"{sum(r['lost'] for r in rows):4d} {np.median([r['ms_median'] for r in rows]):6.0f} "
-          f"{np.median([r['ms_p95'] for r in rows]):6.0f}")
+    print(mean_line("  mean over these takes", False, rows))
     print(f"  over 20 mm: {len(bad)} of {len(rows)} ({', '.join(bad)})")
     return rows
 
@@ -280,17 +276,21 @@ def split_table(split: str, frames: int, scenes, starts=(False, True)) -> list[d
             rows.append(dict(m, start=start))
             print(fmt(f"{spec.scene} {spec.hand} {spec.motion} s{spec.seed}", start, m), flush=True)
     for start in starts:
-        sub = [r for r in rows if r["start"] == start]
-        # (a take lost on every frame has no error to average: counted apart, not NaN)
-        none = sum(not np.isfinite(r["mean_mm"]) for r in sub)
-        mean = np.nanmean([r["mean_mm"] for r in sub]) if none < len(sub) else float("nan")
-        print(f"{'  mean over the split':52s} {'yes' if start else 'no':5s} "
-              f"{mean:6.1f} {np.mean([r['under20_pct'] for r in sub]):5.1f} "
-              f"{np.nanmean([r['frame0_mm'] for r in sub]):5.1f} {sum(r['lost'] for r in sub):4d} "
-              f"{np.median([r['ms_median'] for r in sub]):6.0f} "
-              f"{np.median([r['ms_p95'] for r in sub]):6.0f}"
-              + (f"   ({none} take(s) lost on every frame, left out of the mean)" if none else ""))
+        print(mean_line("  mean over the split", start, [r for r in rows if r["start"] == start]))
     return rows
+
+
+def mean_line(label: str, start: bool, rows: list[dict]) -> str:
+    """A table's closing line over its `rows`: the means of `fmt`'s columns (ms: medians)."""
+    # (a take lost on every frame has no error to average: counted apart, not NaN)
+    none = sum(not np.isfinite(r["mean_mm"]) for r in rows)
+    mean = np.nanmean([r["mean_mm"] for r in rows]) if none < len(rows) else float("nan")
+    return (f"{label:52s} {'yes' if start else 'no':5s} "
+            f"{mean:6.1f} {np.mean([r['under20_pct'] for r in rows]):5.1f} "
+            f"{np.nanmean([r['frame0_mm'] for r in rows]):5.1f} {sum(r['lost'] for r in rows):4d} "
+            f"{np.median([r['ms_median'] for r in rows]):6.0f} "
+            f"{np.median([r['ms_p95'] for r in rows]):6.0f}"
+            + (f"   ({none} take(s) lost on every frame, left out of the mean)" if none else ""))
 
 
 def real_takes() -> list[Path]:

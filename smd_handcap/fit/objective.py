@@ -333,7 +333,8 @@ class DepthProblem:
         `pair_weight` (`evaluate` is the case of this iteration's sample set and weights 1),
         with the priors, crossing and collision terms. H is the Gauss-Newton matrix
         Σ w Jᵀ H_E J plus the terms' own, built as AᵀA from whitened rows (one per
-        depth-matched point along its normal, two per background point, three per pair);
+        depth-matched point along its normal, two per background point (three where `background_front`
+        pulls it back in depth), three per pair);
         the Huber weights are taken at p (IRLS), so `value` is the cost they stand for."""
         n_model = len(idx)
         packed = np.ascontiguousarray(np.concatenate([self.pool.packed.take(idx, axis=0),

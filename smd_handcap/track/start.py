@@ -42,8 +42,7 @@ class StartFromKeypoints:
             # solved at the spans' size, the fingers curled into a hand too large (or
             # stretched out of one too small), and at that pose the size fitted may not
             # fit better: the frame solved again from the keypoints at that size
-            p, more, problem, _ = self._try_start(depth, self._start_keypoints, p, problem,
-                                                  self.shape, self.digit_scale, fitted)
+            p, more, problem, _ = self._try_start(depth, kp, p, problem, self.shape, self.digit_scale, fitted)
             iters += more
         if problem is not None and kp is not None:
             p = self._kept_given(problem, p, kp)

@@ -75,13 +75,7 @@ class Tracker(HandCalibration, StartFromKeypoints):
         self.frame = 0
         self._start = None
         self._calibration_paused = False
-        # the search's solves start from open hands far from the data, where a digit that
-        # overhangs the data folds towards the camera into the silhouette (r_z = 0 costs
-        # nothing) and stays folded: they pull such points back in depth (init.background_front)
-        self._searching = False
-        front = self.settings.init.background_front
-        self._search_objective = (self.settings.objective if front is None
-                                  else replace(self.settings.objective, background_front=front))
+        self._searching = False     # inside `_initialise`: problems get the search's objective
         self._last_good = None      # (26,) the pose before the track was lost
         self._parts = None          # (depth, part probabilities) of the frame last classified
         self._thumb_pose = None     # (26,) the last tracked pose with the thumb in sight
@@ -397,7 +391,13 @@ class Tracker(HandCalibration, StartFromKeypoints):
         return make_observation(depth, mask, self.intr), a, posed
 
     def _problem(self, obs):
-        objective = self._search_objective if self._searching else self.settings.objective
+        objective = self.settings.objective
+        front = self.settings.init.background_front
+        if self._searching and front is not None:
+            # the search's solves start from open hands far from the data, where a digit that
+            # overhangs the data folds towards the camera into the silhouette (r_z = 0 costs
+            # nothing) and stays folded: they pull such points back in depth
+            objective = replace(objective, background_front=front)
         return DepthProblem(self.model, self.pool, self.sampler, obs, objective, scale=self.scale,
                             seed=self.settings.seed + self.frame, hold_pose=self._thumb_pose)
 
@@ -482,11 +482,11 @@ class Tracker(HandCalibration, StartFromKeypoints):
 
     def _initialise(self, depth):
         """`_search` with the search's objective (`init.background_front`) in its solves."""
-        self._searching = True
+        searching, self._searching = self._searching, True
         try:
             return self._search(depth)
         finally:
-            self._searching = False
+            self._searching = searching
 
     def _search(self, depth):
         """From the start pose if one was given, else from the depth blob: each hypothesis
