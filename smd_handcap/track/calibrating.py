@@ -68,8 +68,8 @@ class HandCalibration:
         the size, at poses fitted with a hand of the wrong size, the lengths came out wrong.
         Returns p, its wrist moved if the size changed (`recentred`)."""
         c = self.settings.calibration
-        if (self.frame - 1) % max(1, c.vote_every):
-            return p                   # (votes from every k-th frame: more varied poses, half the cost)
+        if (self.frame - 1) % max(1, c.vote_every if self._sizing else c.digit_every):
+            return p                   # (votes from every k-th frame: more varied poses, a k-th of the cost)
         vote_rms, keep_rms = (self.residual_gate(r, c.floor_ratio) for r in (c.vote_rms, c.keep_rms))
         fit = problem.fit_report(p)
         if self._sizing:

@@ -73,8 +73,9 @@ class InitSettings:
 @dataclass
 class CalibrationSettings:
     size_frames: int = 10             # frames whose votes fix the hand size (0: off)
-    vote_every: int = 2               # calibration looks at every k-th frame (its votes cost a frame 2-3x)
+    vote_every: int = 2               # the size is looked at on every k-th frame (its votes cost a frame 2-3x)
     digit_frames: int = 16            # then frames whose votes fix each digit's length (0: off)
+    digit_every: int = 4              #   looked at on every k-th frame (and the shape's)
     digit_max_flex: float = 30.0      # deg: a digit votes while its two flexions sum to less
     digit_min_seen: float = 0.3       #   and this share of its points is visible
     digit_min_votes: int = 3          # a digit's length changes once it has this many votes

@@ -112,7 +112,8 @@ def test_tracker_votes_digit_lengths_once_the_size_is_known(model, tmp_path):
     tracker = Tracker(model, take.intrinsics, TrackerSettings().changed(calibration__size_frames=2,
                                                                         calibration__digit_frames=6,
                                                                         calibration__shape_frames=0,
-                                                                        calibration__vote_every=1))
+                                                                        calibration__vote_every=1,
+                                                                        calibration__digit_every=1))
     for frame in take.frames():
         tracker.track(frame.depth)
     assert len(tracker._scale_estimates) == 2 and len(tracker._digit_estimates) == 6
@@ -145,7 +146,7 @@ def test_a_hand_seen_from_the_back_does_not_vote(model, tmp_path):
     take = Take.open(tmp_path)
     tracker = Tracker(model, take.intrinsics,
                       TrackerSettings().changed(calibration__size_frames=2, calibration__digit_frames=3,
-                                                calibration__vote_every=1))
+                                                calibration__vote_every=1, calibration__digit_every=1))
     for frame in take.frames():
         r = tracker.track(frame.depth)
     assert not init.palm_faces_camera(model, r.params)
@@ -176,3 +177,22 @@ def test_tracker_looks_at_every_kth_frame(model, tmp_path):
             assert (f"digit lengths not calibrated: they are voted on once the hand size is fixed, and it was "
                     f"still being voted on ({votes} of 20 votes, or 8 settled)") in tracker.calibration_report()
     assert looks == {1: 6, 2: 3, 3: 2}
+
+
+def test_digit_votes_look_at_every_kth_frame_once_the_size_is_fixed(model, tmp_path):
+    """`calibration.digit_every`: once the size is fixed (here by frames 1 and 2), the digits
+    are looked at on frames 1 + k, 1 + 2k, ... only (a digit vote costs a frame about twice
+    its tracking; at every 2nd frame the votes were half of a 60-frame take's frames)."""
+    from smd_handcap.io.take import Take
+    synth.synth_take(tmp_path, "tap", frames=10, width=160, height=120, seed=2)
+    take = Take.open(tmp_path)
+    looks = {}
+    for k in (1, 3):
+        tracker = Tracker(model, take.intrinsics, TrackerSettings().changed(
+            calibration__size_frames=2, calibration__vote_every=1, calibration__digit_frames=10,
+            calibration__digit_every=k, calibration__shape_frames=0))
+        for frame in take.frames():
+            tracker.track(frame.depth)
+        assert len(tracker._scale_estimates) == 2
+        looks[k] = len(tracker._digit_estimates)
+    assert looks == {1: 8, 3: 3}                  # frames 3-10; frames 4, 7 and 10

@@ -147,7 +147,8 @@ def test_refine_shape_recovers_a_known_shape(model, frame, true):
 def _voting_tracker(model, intr, **changes):
     """A tracker whose size is known (shape votes come once it is), digits not voted."""
     # (every frame looked at; shape votes are off by default, on here)
-    settings = {"calibration__vote_every": 1, "calibration__shape_frames": 10, **changes}
+    settings = {"calibration__vote_every": 1, "calibration__digit_every": 1, "calibration__shape_frames": 10,
+                **changes}
     tracker = Tracker(model, intr, TrackerSettings().changed(calibration__digit_frames=0, **settings))
     tracker._scale_estimates = [1.0] * tracker.settings.calibration.size_frames
     return tracker
