@@ -37,7 +37,7 @@ from ..model import dofs, kinematics
 from ..model.hand_model import HandModel
 from .sampling import Sampler, SurfacePool, posed_pool, visible_points
 from .settings import ObjectiveSettings
-from .terms import make_terms
+from .terms import StartHoldTerm, make_terms
 
 
 def residuals(obs: Observation, x: np.ndarray, edge_px: float = 0.0, occlusion=None, front=None):
@@ -107,9 +107,10 @@ class DepthProblem:
 
     def __init__(self, model: HandModel, pool: SurfacePool, sampler: Sampler, obs: Observation,
                  settings: ObjectiveSettings | None = None, *, scale: float = 1.0, seed: int = 0,
-                 hold_pose: np.ndarray | None = None):
+                 hold_pose: np.ndarray | None = None, start_keypoints: np.ndarray | None = None):
         """`settings`: the objective's (default ObjectiveSettings()); `hold_pose` (26,): the pose
-        the thumb was last seen in (terms/thumb_hold.py), None: nothing to hold."""
+        the thumb was last seen in (terms/thumb_hold.py), None: nothing to hold;
+        `start_keypoints` (21,3) m: a start frame's given joints, held near (terms/start_hold.py)."""
         self.model, self.pool, self.sampler, self.obs = model, pool, sampler, obs
         self.settings = s = settings or ObjectiveSettings()
         self.scale = scale
@@ -136,6 +137,8 @@ class DepthProblem:
         self.terms = make_terms(s, model)              # summed in this order
         self.prior, self.crossing, self.collision, self.hold = self.terms
         self.hold.pose = hold_pose
+        if start_keypoints is not None and s.start_hold > 0:
+            self.terms.append(StartHoldTerm(s.start_hold, s.start_slack, model, start_keypoints))
         self.thumb_seen = 1.0                                   # share of the thumb's points seen
         self._set_pairs(np.zeros(0, dtype=np.int64), np.zeros((0, 3)))   # none until visibility
         self._data_pixels = np.flatnonzero(obs.valid_flat)      # hand pixels, flat indices

@@ -33,6 +33,8 @@ class ObjectiveSettings:
     crossing: float = 1e-2            # adjacent fingers swung past each other, m²/rad² (0: off)
     collision: float = 30.0           # thumb into the palm or fingers, weight on ½ Σ pen² (0: off)
     thumb_hold: float = 1e-2          # a thumb out of sight held where last seen, m²/rad² (0: off)
+    start_hold: float = 1.0           # a start frame's joints held near the keypoints given for it, per
+    start_slack: float = 0.005        #   joint as a data point's weight, beyond this many m (0: off)
     visibility_every: int = 5         # §3.4: iterations between visibility passes
     jacobian_every: int = 2           # finger Jacobian blocks fresh every k-th evaluation (1 = eq. 9)
 
@@ -40,4 +42,5 @@ class ObjectiveSettings:
     def paper(cls) -> "ObjectiveSettings":
         """The paper's pure objective (§3.2): least squares, model -> data only, no terms."""
         return replace(cls(), robust=None, edge_px=0.0, occlusion=0.0, background_front=None, data_points=0, prior=0.0,
-                       synergy=0.0, crossing=0.0, collision=0.0, thumb_hold=0.0, jacobian_every=1)
+                       synergy=0.0, crossing=0.0, collision=0.0, thumb_hold=0.0, start_hold=0.0,
+                       jacobian_every=1)

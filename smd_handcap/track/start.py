@@ -3,7 +3,9 @@ frame: the pose solved with the built-in proportions at the keypoints' span size
 refitted on the frame, the keypoints' own proportions tried (fit/proportions.py), and the
 frame solved again where the size was refitted. Each alternative is kept only if it fits
 the frame better, is not lost and stays on the keypoints' hand; otherwise the track goes on
-as if it had not been tried. A mixin of `Tracker` (its state: model, pool, scale, shape,
+as if it had not been tried. Then, with the hand so chosen, the frame is solved once more
+from the keypoints with its joints held near them (`objective.start_hold`,
+fit/terms/start_hold.py), kept unless it comes out lost. A mixin of `Tracker` (its state: model, pool, scale, shape,
 digit lengths, sampler and optimiser); why each rule is there: docs/method.md, docs/tuning.md.
 """
 from __future__ import annotations
@@ -26,7 +28,8 @@ class StartFromKeypoints:
     def _start_frame(self, depth):
         """(params, iterations, problem) on the frame a start pose was given for: solved from it,
         its size refitted (`_resize_given`), the keypoints' proportions tried
-        (`_check_proportions`), and where the size was refitted the frame solved again at it."""
+        (`_check_proportions`), where the size was refitted the frame solved again at it, and
+        from keypoints the frame solved held near them (`_held_start`)."""
         p, self._start = self._start, None
         kp = self._start_keypoints
         self._last_good = p          # a given start that fits badly is recovered from, not
@@ -44,9 +47,36 @@ class StartFromKeypoints:
             # fit better: the frame solved again from the keypoints at that size
             p, more, problem, _ = self._try_start(depth, kp, p, problem, self.shape, self.digit_scale, fitted)
             iters += more
+        if problem is not None and kp is not None and self.settings.objective.start_hold > 0:
+            p, more, problem = self._held_start(depth, kp, p, problem)
+            iters += more
         if problem is not None and kp is not None:
             p = self._kept_given(problem, p, kp)
         return p, iters, problem
+
+    def _held_start(self, depth, kp, p, problem):
+        """(params, iterations, problem): the start frame solved once more from keypoints `kp
+        (21,3)` m at the hand chosen, each joint held within `objective.start_hold`'s slack of
+        them (fit/terms/start_hold.py); kept unless it comes out lost. The solves before it
+        follow the depth alone, and where the depth hardly shows a digit (a finger curled out
+        of sight, a palm along the arm) their pose left the start's by 10-15 mm on frame 0;
+        the choices between them (size, proportions) are made as before, on the depth's fit.
+        The user's keypoints may be rough: within the slack the depth still decides."""
+        optimiser = copy.deepcopy(self.opt)
+        self._held_keypoints = kp
+        self._calibration_paused = True
+        try:
+            self.opt.reset()
+            q, iters, theirs = self._solve(depth, self._pose_on(kp), self.settings.init.iterations, near=True)
+        finally:
+            self._held_keypoints = None
+            self._calibration_paused = False
+        fit = theirs.fit_report(q) if theirs is not None else None
+        if fit is None or self._lost_reason(fit) is not None:
+            self.opt = optimiser
+            return p, iters, problem
+        theirs.last_fit = fit
+        return q, iters, theirs
 
     def _kept_given(self, problem, p, kp):
         """The start frame's pose: the solved one p, unless it came out lost; then the pose

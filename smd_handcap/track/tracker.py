@@ -89,6 +89,7 @@ class Tracker(HandCalibration, StartFromKeypoints):
         self._proportions_given = None       # the start keypoints' proportions until tried on frame 0
         self._proportions_kept = False       # palm and digits from the start keypoints: not calibrated
         self._start_keypoints = None         # (21,3) m the start pose's keypoints, if it was given so
+        self._held_keypoints = None          # (21,3) m: the solves' joints held near these (start.py)
         self._start_trusted = False          # the start frame's pose is the given one: not lost (start.py)
         self.start_note: str | None = None   # why the start pose was kept as given, if it was
 
@@ -399,7 +400,8 @@ class Tracker(HandCalibration, StartFromKeypoints):
             # nothing) and stays folded: they pull such points back in depth
             objective = replace(objective, background_front=front)
         return DepthProblem(self.model, self.pool, self.sampler, obs, objective, scale=self.scale,
-                            seed=self.settings.seed + self.frame, hold_pose=self._thumb_pose)
+                            seed=self.settings.seed + self.frame, hold_pose=self._thumb_pose,
+                            start_keypoints=self._held_keypoints)
 
     def _convergence(self):
         """Stop rule for a stochastic objective: each step jitters with the sample set, so

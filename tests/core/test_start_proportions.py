@@ -111,7 +111,10 @@ def test_a_start_refitted_to_another_size_is_solved_again_at_it(seed, monkeypatc
     for resolve in (True, False):
         if not resolve:
             monkeypatch.setattr(start_module, "RESOLVED_SIZE", np.inf)
-        tracker = Tracker(default_hand("right"), take.intrinsics, TrackerSettings().changed(seed=seed))
+        # (the start frame's last, held solve off: it starts from the keypoints at whichever
+        # size was kept, and would hide what the solve again at the refitted size does)
+        tracker = Tracker(default_hand("right"), take.intrinsics,
+                          TrackerSettings().changed(seed=seed, objective__start_hold=0.0))
         tracker.start(init_keypoints=kp)
         r = tracker.track(take.read(0))
         _, fit = tracker.pose_score(tracker.working_depth(take.read(0)), r.params)
