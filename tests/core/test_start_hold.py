@@ -15,6 +15,7 @@ from smd_handcap.io.take import Take
 from smd_handcap.model import dofs, kinematics
 from smd_handcap.model.default_hand import default_hand
 from smd_handcap.track.tracker import Tracker, TrackerSettings
+from tests.core.support import check_term_forms
 
 P = dofs.PARAM_INDEX
 
@@ -42,19 +43,10 @@ def test_start_hold_derivatives_match_finite_differences(term):
     assert (e > 0).any() and (e == 0).any()          # both sides of the slack at this pose
     rng = np.random.default_rng(0)
     v = rng.normal(size=26)
-    g, hv = np.zeros(26), np.zeros(26)
-    value = t.add_to(p, v, g, hv)
-    assert value > 0 and t.values(p[None])[0] == pytest.approx(value, rel=1e-12)
-    sys_value, sys_g, sys_h = t.system(p)
-    assert sys_value == pytest.approx(value, rel=1e-12)
-    np.testing.assert_allclose(sys_g, g, rtol=1e-12, atol=1e-18)
-    np.testing.assert_allclose(sys_h @ v, hv, rtol=1e-10, atol=1e-15)
-    h = 1e-6
-    eye = np.eye(26)
-    fd_g = np.array([(t.values((p + h * d)[None])[0] - t.values((p - h * d)[None])[0]) / (2 * h) for d in eye])
-    np.testing.assert_allclose(g, fd_g, rtol=1e-5, atol=1e-11)
+    _, hv, _ = check_term_forms(t, p, v)
     # Gauss-Newton: H = w Σ ∇e_j ∇e_jᵀ over the joints beyond the slack, ∇e_j by differences
-    fd_de = np.array([(t._excess(p + h * d)[0] - t._excess(p - h * d)[0]) / (2 * h) for d in eye])   # (26,21)
+    h = 1e-6
+    fd_de = np.array([(t._excess(p + h * d)[0] - t._excess(p - h * d)[0]) / (2 * h) for d in np.eye(26)])
     held = fd_de[:, e > 0]
     np.testing.assert_allclose(hv, t.w * held @ (held.T @ v), rtol=1e-5, atol=1e-10)
 

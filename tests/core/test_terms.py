@@ -7,7 +7,7 @@ import pytest
 
 from smd_handcap.fit.terms import thumb_hold
 from smd_handcap.model import dofs
-from tests.core.support import make_problem
+from tests.core.support import check_term_forms, make_problem
 
 TERMS = ("prior", "crossing", "collision", "thumb_hold")
 
@@ -32,19 +32,8 @@ def test_term_derivatives_match_finite_differences(problem, name):
     assert term.on, f"{name} is off at the test pose"
     rng = np.random.default_rng(3)
     v = rng.normal(size=26)
-    g, hv = np.zeros(26), np.zeros(26)
-    value = term.add_to(q, v, g, hv)
-    assert value > 0
-    assert term.values(q[None])[0] == pytest.approx(value, rel=1e-12)
-    sys_value, sys_g, sys_h = term.system(q)
-    assert sys_value == pytest.approx(value, rel=1e-12)
-    np.testing.assert_allclose(sys_g, g, rtol=1e-12, atol=1e-18)
-    np.testing.assert_allclose(sys_h @ v, hv, rtol=1e-10, atol=1e-15)
+    g, hv, sys_h = check_term_forms(term, q, v)
     h = 1e-6
-    eye = np.eye(26)
-    fd_g = np.array([(term.values((q + h * e)[None])[0] - term.values((q - h * e)[None])[0]) / (2 * h)
-                     for e in eye])
-    np.testing.assert_allclose(g, fd_g, rtol=1e-5, atol=1e-11)
 
     def grad(x):
         out = np.zeros(26)
