@@ -61,8 +61,9 @@ class StartFromKeypoints:
         follow the depth alone, and where the depth hardly shows a digit (a finger curled out
         of sight, a palm along the arm) their pose left the start's by 10-15 mm on frame 0;
         the choices between them (size, proportions) are made as before, on the depth's fit.
-        The user's keypoints may be rough: within the slack the depth still decides."""
-        optimiser = copy.deepcopy(self.opt)
+        The user's keypoints may be rough: within the slack the depth still decides. Not kept,
+        the track goes on as if it had not been tried (the same sample draws and step sizes)."""
+        sampler, optimiser = copy.deepcopy(self.sampler.__dict__), copy.deepcopy(self.opt)
         self._held_keypoints = kp
         self._calibration_paused = True
         try:
@@ -73,7 +74,8 @@ class StartFromKeypoints:
             self._calibration_paused = False
         fit = theirs.fit_report(q) if theirs is not None else None
         if fit is None or self._lost_reason(fit) is not None:
-            self.opt = optimiser
+            self.sampler.__dict__.update(sampler)
+            self.sampler.pool, self.opt = self.pool, optimiser
             return p, iters, problem
         theirs.last_fit = fit
         return q, iters, theirs
