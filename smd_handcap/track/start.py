@@ -5,8 +5,9 @@ frame solved again where the size was refitted. Each alternative is kept only if
 the frame better, is not lost and stays on the keypoints' hand; otherwise the track goes on
 as if it had not been tried. Then, with the hand so chosen, the frame is solved once more
 from the keypoints with its joints held near them (`objective.start_hold`,
-fit/terms/start_hold.py), kept unless it comes out lost. A mixin of `Tracker` (its state: model, pool, scale, shape,
-digit lengths, sampler and optimiser); why each rule is there: docs/method.md, docs/tuning.md.
+fit/terms/start_hold.py), kept unless it comes out lost. A mixin of `Tracker` (its state:
+model, pool, scale, shape, digit lengths, sampler and optimiser); why each rule is there:
+docs/method.md, docs/tuning.md.
 """
 from __future__ import annotations
 
@@ -63,7 +64,7 @@ class StartFromKeypoints:
         the choices between them (size, proportions) are made as before, on the depth's fit.
         The user's keypoints may be rough: within the slack the depth still decides. Not kept,
         the track goes on as if it had not been tried (the same sample draws and step sizes)."""
-        sampler, optimiser = copy.deepcopy(self.sampler.__dict__), copy.deepcopy(self.opt)
+        draws = self._draws()
         self._held_keypoints = kp
         self._calibration_paused = True
         try:
@@ -74,8 +75,7 @@ class StartFromKeypoints:
             self._calibration_paused = False
         fit = theirs.fit_report(q) if theirs is not None else None
         if fit is None or self._lost_reason(fit) is not None:
-            self.sampler.__dict__.update(sampler)
-            self.sampler.pool, self.opt = self.pool, optimiser
+            self._draws_back(draws)
             return p, iters, problem
         theirs.last_fit = fit
         return q, iters, theirs
@@ -143,7 +143,7 @@ class StartFromKeypoints:
         else the hand and the track as before (the same sample draws and step sizes: the
         track goes on as if this solve had not been made)."""
         before = (self.model, self.pool, self.shape, dict(self.digit_scale), self.scale)
-        sampler, optimiser = copy.deepcopy(self.sampler.__dict__), copy.deepcopy(self.opt)
+        draws = self._draws()
         self.shape = shape
         self._set_digit_scale(dict(digit_scale))
         self.scale = float(scale)
@@ -161,9 +161,19 @@ class StartFromKeypoints:
             self._last_good = q0
             return q, iters, theirs, True
         self.model, self.pool, self.shape, self.digit_scale, self.scale = before
-        self.sampler.__dict__.update(sampler)
-        self.sampler.pool, self.opt = self.pool, optimiser
+        self._draws_back(draws)
         return p, iters, problem, False
+
+    def _draws(self):
+        """The sampler's state and the optimiser as they are now (copies): a start-frame solve
+        tried and not kept puts them back (`_draws_back`), so the track goes on with the same
+        sample draws and step sizes as if it had not been tried."""
+        return copy.deepcopy(self.sampler.__dict__), copy.deepcopy(self.opt)
+
+    def _draws_back(self, draws) -> None:
+        sampler, optimiser = draws
+        self.sampler.__dict__.update(sampler)
+        self.sampler.pool, self.opt = self.pool, optimiser          # (the pool is the hand's, not a copy)
 
     def _resize_given(self, problem, p):
         """The size the start pose's keypoints gave, fitted with the pose on the first frame

@@ -23,9 +23,6 @@ class StartHoldTerm(Term):
         self.w, self.slack, self.model = weight, slack, model
         self.keypoints = np.asarray(keypoints, float)
         self.scale = 1.0
-        one_bone = np.zeros((len(model.keypoint_rest), model.n_bones))
-        one_bone[np.arange(len(one_bone)), model.keypoint_bone] = 1.0
-        self._packed = kinematics.pack_points(model.keypoint_rest, one_bone)     # (4B,21)
 
     @property
     def on(self) -> bool:
@@ -36,13 +33,13 @@ class StartHoldTerm(Term):
 
     def _excess(self, p):
         """(e (21,) m beyond the slack, de/dp (26,21)) at p."""
-        x_t, jac = kinematics.skin_packed_jacobian_t(self.model, p, self._packed)   # (3,21), (26,3,21)
-        t = p[:3, None]
-        r = (t + self.scale * (x_t - t)).T - self.keypoints                        # (21,3)
-        jac = jac * np.where(np.arange(len(jac)) < 3, 1.0, self.scale)[:, None, None]
+        kp, jac = kinematics.keypoints_with_jacobian(self.model, p)               # (21,3), (21,3,26)
+        t = p[:3]
+        r = t + self.scale * (kp - t) - self.keypoints                             # (21,3)
+        jac[..., 3:] *= self.scale               # (offsets from the wrist scale, its translation not)
         d = np.linalg.norm(r, axis=1)
         unit = r / np.maximum(d, 1e-12)[:, None]
-        return np.maximum(d - self.slack, 0.0), np.einsum("kij,ji->kj", jac, unit)
+        return np.maximum(d - self.slack, 0.0), np.einsum("jik,ji->kj", jac, unit)
 
     def add_to(self, p, v, g, hv) -> float:
         e, de = self._excess(p)
