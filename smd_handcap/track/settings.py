@@ -110,6 +110,7 @@ class LostSettings:
     coverage: float = 0.55            # share of visible model points on hand pixels below this: lost
     explained: float = 0.6            # share of hand pixels within 1 cm of the model below this: lost
     search_again: bool = True         # a tracked frame that comes out lost is searched for afresh at once
+    kept_if_best: bool = True         #   and kept if the search found nothing likelier (its model on the hand)
 
 
 @dataclass

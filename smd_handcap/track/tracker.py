@@ -216,7 +216,8 @@ class Tracker(HandCalibration, StartFromKeypoints):
         """A tracked frame that came out lost (the hand moved further than the prediction
         follows: real takes kept every 20th frame) searched for on the same frame as after a
         loss: the last pose with its digits as they were, curled and open, then the blob.
-        (p, fit, why, problem, iterations): the search's if it is not lost, else as given."""
+        (p, fit, why, problem, iterations): the search's if it is not lost; else the tracked
+        frame kept (`_kept_as_best`) or as given."""
         last, previous = self.params, self.previous
         self._last_good, self.params, self.previous = last, None, None
         q, more, found = self._initialise(depth)
@@ -226,7 +227,22 @@ class Tracker(HandCalibration, StartFromKeypoints):
                 self._last_good = None
                 return q, fit2, None, found, more
         self.params, self.previous = last, previous
+        if self._kept_as_best(depth, p, fit, problem, q, found):
+            self._last_good = None
+            return p, fit, None, problem, more
         return p, fit, why, problem, more
+
+    def _kept_as_best(self, depth, p, fit, problem, q, found) -> bool:
+        """Whether a tracked pose p that the gates call lost is kept all the same: its model
+        lies on the hand (`lost.coverage`) and the search's pose q on `found` is no likelier
+        as places are compared (`lost.kept_if_best`). The gates' residual and explained share
+        are fixed numbers; a pose that misses them while nothing on the frame fits better is
+        the frame's best answer, and called lost it would carry no keypoints and send the next
+        frame to a search from scratch."""
+        s = self.settings.lost
+        if not s.kept_if_best or problem is None or fit is None or fit.coverage < s.coverage:
+            return False
+        return found is None or self._place_score(depth, p, problem, fit) <= self._place_score(depth, q, found)
 
     def _without_planes(self, depth: np.ndarray) -> np.ndarray:
         """The frame with the large plane it shows (a desk under the hand, a wall behind it)

@@ -569,6 +569,34 @@ def test_a_hand_gone_from_where_it_was_predicted_is_searched_for_at_once():
     assert np.linalg.norm(got[True].keypoints - truth, axis=1).mean() < 0.02
 
 
+
+def test_a_frame_the_gates_call_lost_is_kept_when_nothing_fits_better(grasp_take):
+    """After a first frame that fits, the residual gate set far below any fit (0.5 mm) calls
+    every tracked frame lost, and the search on the same frame has 4 iterations a hypothesis,
+    so it finds nothing likelier: with `lost.kept_if_best` the tracked frames are kept, on the
+    hand; without it they are lost."""
+    take, gt = grasp_take
+    got = {}
+    for kept in (False, True):
+        tracker = Tracker(default_hand(), take.intrinsics, TrackerSettings().changed(
+            calibration__size_frames=0, lost__kept_if_best=kept))
+        tracker.start(init_params=gt["params"][0])
+        first = tracker.track(take.read(0))
+        tracker.settings = tracker.settings.changed(lost__residual_mm=0.5, init__iterations=4)
+        got[kept] = [first] + [tracker.track(take.read(i)) for i in (1, 2, 3)]
+    assert not got[False][0].lost and all(r.lost for r in got[False][1:])
+    assert not any(r.lost for r in got[True])
+    assert mean_error_mm(got[True], gt) < 8.0
+
+
+def test_a_tracked_pose_the_search_beats_is_not_kept():
+    """The hand 9 cm aside on the next frame, and a search of 4 iterations a hypothesis: the
+    tracked solve slides half onto the hand (16 mm rms, half the hand explained) and the
+    search's pose, lost by the gates too, is likelier as places are compared, so the tracked
+    one is not kept as the frame's best (`lost.kept_if_best`): the frame is lost."""
+    got, _ = _moved_hand([-0.08, -0.05, 0.0], init__iterations=4)
+    assert got[True].lost and "track lost" in got[True].error
+
 @pytest.mark.slow
 def test_a_start_size_fitted_to_its_limit_is_not_taken(tmp_path):
     """A hand holding a cylinder across its palm (tuning split, object scene, seed 4), started
