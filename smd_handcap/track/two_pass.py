@@ -50,6 +50,7 @@ def backward_settings(forward: TrackerSettings) -> TrackerSettings:
 
 
 CLEARLY_WORSE = 1.3    # a pass whose rms residual is this many times the other's gives way
+FAR_APART = math.radians(45.0)   # palms turned further apart than this are two answers, not one
 
 
 def backward_tracker(forward: Tracker, ahead: list[FrameResult], intrinsics) -> Tracker:
@@ -66,7 +67,10 @@ def backward_tracker(forward: Tracker, ahead: list[FrameResult], intrinsics) -> 
 def combine(f: FrameResult, b: FrameResult, tracker: Tracker, keep_forward: bool = False) -> FrameResult:
     """One frame's forward and backward results as one: the mean pose, unless one pass fits
     clearly worse (`CLEARLY_WORSE`) or lost the frame, which then gives way to the other
-    (a pass stuck in a wrong pose would drag the mean halfway there); keypoints from
+    (a pass stuck in a wrong pose would drag the mean halfway there), or the two palms are
+    turned more than `FAR_APART` from each other (two answers, the one with the lower rms
+    residual kept: the mean of a palm towards the camera and one turned away is a hand
+    edge-on, as on real SR305 230536 frame 4, 174° apart); keypoints from
     `tracker`'s calibrated hand at that pose. `keep_forward` (the frame a start pose was
     given on): the forward pose unless it was lost (the backward pass reaches that frame
     from another, and on frames far apart can arrive anywhere)."""
@@ -78,6 +82,9 @@ def combine(f: FrameResult, b: FrameResult, tracker: Tracker, keep_forward: bool
         p = b.params
     elif b.residual_mm > CLEARLY_WORSE * f.residual_mm:
         p = f.params
+    elif palm_turn(f.params, b.params) > FAR_APART:
+        # (the mean of a palm towards the camera and one away from it is a hand edge-on)
+        p = (b if b.residual_mm < f.residual_mm else f).params
     else:
         p = mean_pose(f.params, b.params)
     lost = bool(f.lost and b.lost)
@@ -86,6 +93,12 @@ def combine(f: FrameResult, b: FrameResult, tracker: Tracker, keep_forward: bool
                        seconds=f.seconds + b.seconds, iterations=f.iterations + b.iterations,
                        residual_mm=float(np.mean([r.residual_mm for r in kept])), scale=tracker.scale,
                        error=f.error if f.lost and b.lost else None)
+
+
+def palm_turn(p: np.ndarray, q: np.ndarray) -> float:
+    """rad: the angle of the rotation between two poses' palms."""
+    a, b = kinematics.palm_rotation(np.stack([p[dofs.ROTATION], q[dofs.ROTATION]]))
+    return float(Rotation.from_matrix(a.T @ b).magnitude())
 
 
 def mean_pose(p: np.ndarray, q: np.ndarray) -> np.ndarray:

@@ -13,7 +13,7 @@ from smd_handcap.model.default_hand import default_hand
 from smd_handcap.track.session import TakeSolve, run_tracker, track_take_both_ways
 from smd_handcap.track.settings import FrameResult
 from smd_handcap.track.tracker import Tracker, TrackerSettings
-from smd_handcap.track.two_pass import backward_settings, combine, mean_pose, per_pass_settings
+from smd_handcap.track.two_pass import FAR_APART, backward_settings, combine, mean_pose, palm_turn, per_pass_settings
 
 pytestmark = pytest.mark.slow      # tracks whole takes: left out by `make test-fast`
 
@@ -88,6 +88,28 @@ def test_a_lost_pass_gives_way(take):
     np.testing.assert_array_equal(combine(good, far, tracker, keep_forward=True).params, good.params)
     np.testing.assert_array_equal(combine(bad, good, tracker, keep_forward=True).params, good.params)
 
+
+
+def test_palms_turned_far_apart_are_not_averaged(take):
+    """Two passes that fit alike (residuals within CLEARLY_WORSE) but whose palms are turned
+    more than FAR_APART from each other are two answers: the one with the lower residual is
+    kept, not their mean (a palm towards the camera and one turned away average to a hand
+    edge-on); turned less than that, they are averaged as before."""
+    tracker = Tracker(default_hand(), take.intrinsics)
+    p = np.zeros(dofs.N_PARAMS)
+    p[2] = 0.5
+    front = FrameResult(params=p, keypoints=np.zeros((21, 3)), lost=False, seconds=0.02,
+                        iterations=30, residual_mm=2.8)
+    q = p.copy()
+    q[5] = np.pi - 0.1                                           # turned 174° about y
+    back = replace(front, params=q, residual_mm=3.3)
+    assert palm_turn(p, q) > FAR_APART
+    for f, b in ((front, back), (back, front)):
+        np.testing.assert_array_equal(combine(f, b, tracker).params, front.params)
+    near = q.copy()
+    near[5] = 0.5 * FAR_APART
+    close = replace(back, params=near)
+    np.testing.assert_allclose(combine(front, close, tracker).params, mean_pose(p, near))
 
 def test_the_start_frame_keeps_the_start_pose_s_fit():
     """Real take 230536 from the pose placed by eye, seed 1: its frames are 2 s apart, the
