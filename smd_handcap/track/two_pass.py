@@ -27,6 +27,7 @@ import math
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ..bake.rotations import angle_between
 from ..model import dofs, kinematics
 from .settings import FrameResult, TrackerSettings
 from .tracker import LOST_KEYPOINTS, Tracker
@@ -98,7 +99,7 @@ def combine(f: FrameResult, b: FrameResult, tracker: Tracker, keep_forward: bool
 def palm_turn(p: np.ndarray, q: np.ndarray) -> float:
     """rad: the angle of the rotation between two poses' palms."""
     a, b = kinematics.palm_rotation(np.stack([p[dofs.ROTATION], q[dofs.ROTATION]]))
-    return float(Rotation.from_matrix(a.T @ b).magnitude())
+    return float(angle_between(a, b))
 
 
 def mean_pose(p: np.ndarray, q: np.ndarray) -> np.ndarray:
